@@ -1,0 +1,261 @@
+"""The engine-agnostic world: salient points, proprioception, connections, the magnet rule,
+macro-steps and success tests — written once, on top of any backend.
+
+Shapes: ``salient_positions()`` (n_salient, 2) metres — every magnet, then the target centre;
+``proprio()`` (2 * n_joints,) float32 — joint angles (rad) then joint velocities (rad/s).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from flatland_tools.backends import BackendState, initial_state, make_backend, pair
+from flatland_tools.backends.base import Pair
+from flatland_tools.spec import layout
+from flatland_tools.spec.sampling import Layout, sample_layout
+from flatland_tools.spec.scene import SceneSpec
+
+PAIR, GOAL, RELEASE = "pair", "goal", "release"
+
+
+@dataclass(frozen=True)
+class MacroStep:
+    """One macro-step: bring two salient objects together, bring the target home, or release a hand."""
+
+    kind: str
+    """`PAIR`, `GOAL` or `RELEASE`."""
+    a: str = ""
+    """First salient object (PAIR) or the arm to release (RELEASE)."""
+    b: str = ""
+    """Second salient object (PAIR)."""
+
+    @property
+    def label(self) -> str:
+        if self.kind == PAIR:
+            return f"{self.a} -> {self.b}"
+        if self.kind == GOAL:
+            return "target -> goal"
+        return f"release {self.a}"
+
+
+@dataclass
+class WorldState:
+    """A full snapshot: the backend's plain-data state plus the world's own bookkeeping."""
+
+    backend: BackendState
+    blocked: frozenset[Pair] = field(default_factory=frozenset)
+    """Released pairs that may not re-weld until they separate."""
+
+    def copy(self) -> WorldState:
+        return WorldState(self.backend.copy(), self.blocked)
+
+
+def salient_names(spec: SceneSpec) -> tuple[str, ...]:
+    """Every magnet (hands first) and then ``"target"``."""
+    return tuple(m.name for m in layout.magnets(spec)) + ("target",)
+
+
+def macro_steps(spec: SceneSpec) -> tuple[MacroStep, ...]:
+    """All pairs of salient objects, then target-to-goal, then one release per arm (31 for the paper)."""
+    names = salient_names(spec)
+    steps = [MacroStep(PAIR, a, b) for i, a in enumerate(names) for b in names[i + 1 :]]
+    steps.append(MacroStep(GOAL))
+    steps.extend(MacroStep(RELEASE, arm.name) for arm in spec.arms)
+    return tuple(steps)
+
+
+class World:
+    """One scene on one backend, with the magnet rule applied after every control step."""
+
+    def __init__(self, spec: SceneSpec, backend: str = "pymunk", **backend_options: Any) -> None:
+        self.spec = spec
+        self.backend = make_backend(backend, spec, **backend_options)
+        self.backend_name = backend
+        self.sites = layout.magnets(spec)
+        self.site_index = layout.magnet_index(spec)
+        self.body_index = layout.body_index(spec)
+        self.salient = salient_names(spec)
+        self.macro_steps = macro_steps(spec)
+        self.compatible_pairs = layout.compatible_pairs(spec)
+        self.n_joints = 3 * len(spec.arms)
+        self._site_body_rows = np.array([self.body_index[m.body] for m in self.sites], dtype=int)
+        self._site_offsets = np.array([m.offset for m in self.sites])
+        self._target_row = self.body_index["target"]
+        self._compatible = set(self.compatible_pairs)
+        self._blocked: set[Pair] = set()
+        self._refresh()
+
+    # -- lifecycle ------------------------------------------------------------------------------
+
+    def reset(self, start: Layout | np.random.Generator | None = None) -> None:
+        """Arms at their initial angles; tools and target at `start` (a layout, or drawn from a Generator)."""
+        if isinstance(start, np.random.Generator):
+            start = sample_layout(self.spec, start)
+        self.backend.set_state(initial_state(self.spec, start))
+        self._blocked = set()
+        self._refresh()
+
+    def get_state(self) -> WorldState:
+        """Snapshot (the backend re-seats itself, so continuing from here equals restoring this)."""
+        return WorldState(self.backend.get_state(), frozenset(self._blocked))
+
+    def set_state(self, state: WorldState) -> None:
+        self.backend.set_state(state.backend)
+        self._blocked = set(state.blocked)
+        self._refresh()
+
+    def close(self) -> None:
+        self.backend.close()
+
+    # -- control --------------------------------------------------------------------------------
+
+    def step(self, commands: np.ndarray) -> list[Pair]:
+        """Apply joint commands in [-1, 1] for one control step; returns the welds made."""
+        self.backend.apply_action(commands)
+        self.backend.step()
+        self._refresh()
+        made = self._apply_magnet_rule()
+        self._unblock_separated()
+        return made
+
+    def release(self, arm: str) -> list[Pair]:
+        """Drop whatever the hand of `arm` holds; returns the welds removed."""
+        hand = f"{arm}.hand"
+        if hand not in self.site_index:
+            raise ValueError(f"unknown arm {arm!r}; arms are {[a.name for a in self.spec.arms]}")
+        removed = [c for c in self.backend.connections() if hand in c]
+        for a, b in removed:
+            self.backend.disconnect(a, b)
+            self._blocked.add((a, b))
+        return removed
+
+    # -- the magnet rule (written once for every backend) -----------------------------------------
+
+    def _apply_magnet_rule(self) -> list[Pair]:
+        made: list[Pair] = []
+        busy = {m for c in self.backend.connections() for m in c}
+        joined_tools = {self._owners(c) for c in self.backend.connections() if self._is_tool_pair(c)}
+        for key in sorted(self.backend.magnet_contacts()):
+            if key not in self._compatible or key in self._blocked:
+                continue
+            if key[0] in busy or key[1] in busy:
+                continue  # a magnet holds one partner
+            if self._is_tool_pair(key) and self._owners(key) in joined_tools:
+                continue  # two tools join at one place only
+            self.backend.connect(*key)
+            busy.update(key)
+            if self._is_tool_pair(key):
+                joined_tools.add(self._owners(key))
+            made.append(key)
+        if made:
+            self._connections = self.backend.connections()
+        return made
+
+    def _is_tool_pair(self, key: Pair) -> bool:
+        return all(self.sites[self.site_index[m]].kind == layout.TOOL for m in key)
+
+    def _owners(self, key: Pair) -> frozenset[str]:
+        return frozenset(self.sites[self.site_index[m]].owner for m in key)
+
+    def _unblock_separated(self) -> None:
+        if not self._blocked:
+            return
+        limit = self.spec.magnets.release_separation * self.spec.magnets.radius
+        pos = self._magnet_pos
+        self._blocked = {
+            (a, b)
+            for a, b in self._blocked
+            if np.linalg.norm(pos[self.site_index[a]] - pos[self.site_index[b]]) <= limit
+        }
+
+    # -- reads ----------------------------------------------------------------------------------
+
+    def _refresh(self) -> None:
+        self._poses = self.backend.body_poses()
+        rows = self._poses[self._site_body_rows]
+        self._magnet_pos = rows[:, :2] + self._site_offsets[:, None] * np.column_stack(
+            [np.cos(rows[:, 2]), np.sin(rows[:, 2])]
+        )
+        self._connections = self.backend.connections()
+
+    @property
+    def time(self) -> float:
+        return self.backend.time
+
+    def body_poses(self) -> np.ndarray:
+        """(n_bodies, 3) poses as of the last step."""
+        return self._poses
+
+    def magnet_positions(self) -> np.ndarray:
+        """(n_magnets, 2) magnet centres, metres."""
+        return self._magnet_pos
+
+    def target_pose(self) -> np.ndarray:
+        """(3,) target pose."""
+        return self._poses[self._target_row]
+
+    def salient_positions(self) -> np.ndarray:
+        """(n_salient, 2): magnets then the target centre."""
+        return np.vstack([self._magnet_pos, self._poses[self._target_row, :2]])
+
+    def salient_position(self, name: str) -> np.ndarray:
+        if name == "target":
+            return self._poses[self._target_row, :2]
+        return self._magnet_pos[self.site_index[name]]
+
+    def proprio(self) -> np.ndarray:
+        """Joint angles then joint velocities, shape (2 * n_joints,), float32."""
+        angles, rates = self.backend.joint_states()
+        return np.concatenate([angles, rates]).astype(np.float32)
+
+    def connections(self) -> tuple[Pair, ...]:
+        return self._connections
+
+    def held_by(self, arm: str) -> str | None:
+        """The tool the hand of `arm` holds, or None."""
+        hand = f"{arm}.hand"
+        for a, b in self._connections:
+            if hand in (a, b):
+                other = b if a == hand else a
+                return self.sites[self.site_index[other]].owner
+        return None
+
+    def connection_status(self) -> np.ndarray:
+        """1.0 for each welded compatible pair (order of `compatible_pairs`), shape (n_pairs,)."""
+        now = set(self._connections)
+        return np.array([1.0 if p in now else 0.0 for p in self.compatible_pairs], dtype=np.float32)
+
+    def abstract_state(self) -> tuple[int, ...]:
+        """Connection status plus target-in-goal, as a hashable tuple of 0/1."""
+        return tuple(int(v) for v in self.connection_status()) + (int(self.target_in_goal()),)
+
+    def target_in_goal(self) -> bool:
+        return bool(self._poses[self._target_row, 1] < self.spec.goal.y_max)
+
+    # -- macro-steps ----------------------------------------------------------------------------
+
+    def distance(self, step: MacroStep) -> float:
+        """What the macro-step minimises, metres (0 when a release is done)."""
+        if step.kind == PAIR:
+            return float(np.linalg.norm(self.salient_position(step.a) - self.salient_position(step.b)))
+        if step.kind == GOAL:
+            return float(max(0.0, self._poses[self._target_row, 1] - self.spec.goal.y_max))
+        return 0.0 if self.held_by(step.a) is None else 1.0
+
+    def success(self, step: MacroStep) -> bool:
+        """Whether the macro-step is achieved: a compatible pair is welded, an incompatible pair
+        touches, the target is home, or the hand is empty."""
+        if step.kind == GOAL:
+            return self.target_in_goal()
+        if step.kind == RELEASE:
+            return self.held_by(step.a) is None
+        key = pair(step.a, step.b)
+        if key in self._compatible:
+            return key in self._connections
+        reach = 2 * self.spec.magnets.radius
+        if "target" in key:
+            reach = self.spec.magnets.radius + self.spec.target.size / 2
+        return self.distance(step) < reach
