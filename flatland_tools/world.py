@@ -130,6 +130,7 @@ class World:
         for a, b in removed:
             self.backend.disconnect(a, b)
             self._blocked.add((a, b))
+        self._connections = self.backend.connections()
         return removed
 
     # -- the magnet rule (written once for every backend) -----------------------------------------
