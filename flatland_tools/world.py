@@ -260,3 +260,25 @@ class World:
         if "target" in key:
             reach = self.spec.magnets.radius + self.spec.target.size / 2
         return self.distance(step) < reach
+
+
+def resolve_macro_step(steps: tuple[MacroStep, ...], key: int | str | MacroStep | tuple[str, str]) -> MacroStep:
+    """Find a macro-step by index, label (``"right.hand -> crossbar.0"``), name pair, or value."""
+    if isinstance(key, MacroStep):
+        if key in steps:
+            return key
+        flipped = MacroStep(key.kind, key.b, key.a)
+        if flipped in steps:
+            return flipped
+    elif isinstance(key, int | np.integer) and not isinstance(key, bool):
+        if 0 <= key < len(steps):
+            return steps[int(key)]
+        raise ValueError(f"macro-step index {key} out of range [0, {len(steps) - 1}]")
+    elif isinstance(key, tuple) and len(key) == 2:
+        return resolve_macro_step(steps, MacroStep(PAIR, *key))
+    elif isinstance(key, str):
+        for step in steps:
+            if step.label == key or (step.kind == PAIR and f"{step.b} -> {step.a}" == key):
+                return step
+    labels = [s.label for s in steps]
+    raise ValueError(f"unknown macro-step {key!r}; valid macro-steps are {labels}")

@@ -25,9 +25,7 @@ def make_backend(name: str, spec: SceneSpec, **options: Any) -> Backend:
         module = importlib.import_module(module_name)
     except ModuleNotFoundError as exc:
         if exc.name == package:
-            raise ModuleNotFoundError(
-                f"backend {name!r} needs the {package!r} package: pip install {package}"
-            ) from exc
+            raise ModuleNotFoundError(f"backend {name!r} needs the {package!r} package: pip install {package}") from exc
         raise
     options_cls = getattr(module, options_name)
     try:

@@ -166,5 +166,3 @@ def initial_state(spec: SceneSpec, start: Layout | None) -> BackendState:
         joint_velocities=np.zeros(n_joints),
         commands=np.zeros(n_joints),
     )
-
-

@@ -103,6 +103,4 @@ def compatible(spec: SceneSpec, a: MagnetSite, b: MagnetSite) -> bool:
 def compatible_pairs(spec: SceneSpec) -> tuple[tuple[str, str], ...]:
     """Every unordered pair of magnets that may weld, in a fixed order (names sorted by site order)."""
     sites = magnets(spec)
-    return tuple(
-        (a.name, b.name) for i, a in enumerate(sites) for b in sites[i + 1 :] if compatible(spec, a, b)
-    )
+    return tuple((a.name, b.name) for i, a in enumerate(sites) for b in sites[i + 1 :] if compatible(spec, a, b))

@@ -1,0 +1,85 @@
+"""`SubtaskEnv`: one macro-step for a worker, started from a pool of saved world states."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from flatland_tools.envs.tool_env import FlatlandEnv
+from flatland_tools.world import RELEASE, MacroStep, WorldState, resolve_macro_step
+
+
+class SubtaskEnv(FlatlandEnv):
+    """Carry out one macro-step with 6 joint commands in [-1, 1].
+
+    Reward per step: ``progress_scale * (previous distance - distance)`` (metres) plus
+    ``success_bonus`` on success. Ends (terminated) on success, truncated after `max_steps`.
+    Each reset starts from a state drawn from `start_states` (the k saved end states of the
+    previous macro-step), or from a fresh random layout when the pool is empty.
+    A release macro-step succeeds on its first step whatever the action.
+    """
+
+    def __init__(
+        self,
+        *args: Any,
+        macro_step: int | str | MacroStep | tuple[str, str] = "right.hand -> crossbar.0",
+        start_states: Sequence[WorldState] | None = None,
+        max_steps: int = 300,
+        progress_scale: float = 10.0,
+        success_bonus: float = 10.0,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(*args, **kwargs)
+        if not isinstance(max_steps, int) or max_steps < 1:
+            raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
+        self.macro_step = resolve_macro_step(self.world.macro_steps, macro_step)
+        self.max_steps = max_steps
+        self.progress_scale = float(progress_scale)
+        self.success_bonus = float(success_bonus)
+        self.start_states: list[WorldState] = []
+        self.set_start_states(start_states or [])
+        self.action_space = spaces.Box(-1.0, 1.0, (self.world.n_joints,), np.float32)
+        self.observation_space = self.observer.space
+        self._steps = 0
+        self._distance = 0.0
+
+    def set_start_states(self, states: Sequence[WorldState]) -> None:
+        """Replace the pool of start states (copied)."""
+        self.start_states = [s.copy() for s in states]
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if self.start_states:
+            pick = int(self.np_random.integers(len(self.start_states)))
+            self.world.set_state(self.start_states[pick])
+        else:
+            self.world.reset(self.np_random)
+        self._steps = 0
+        self._distance = self.world.distance(self.macro_step)
+        return self.observer.observe(), self._info()
+
+    def step(self, action: Any):
+        cmd = self._check_action(action)
+        if self.macro_step.kind == RELEASE:
+            self.world.release(self.macro_step.a)
+        self.world.step(cmd)
+        self._steps += 1
+        distance = self.world.distance(self.macro_step)
+        success = self.world.success(self.macro_step)
+        reward = self.progress_scale * (self._distance - distance) + (self.success_bonus if success else 0.0)
+        self._distance = distance
+        truncated = not success and self._steps >= self.max_steps
+        if self.render_mode == "human":
+            self.render()
+        return self.observer.observe(), float(reward), success, truncated, self._info()
+
+    def _info(self) -> dict[str, Any]:
+        return {
+            "is_success": self.world.success(self.macro_step),
+            "distance": self._distance,
+            "macro_step": self.macro_step.label,
+            "steps": self._steps,
+        }
