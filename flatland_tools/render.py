@@ -12,11 +12,11 @@ import os
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
-import numpy as np  # noqa: E402
-import pygame  # noqa: E402
+import numpy as np
+import pygame
 
-from flatland_tools.spec import layout  # noqa: E402
-from flatland_tools.spec.scene import SceneSpec  # noqa: E402
+from flatland_tools.spec import layout
+from flatland_tools.spec.scene import SceneSpec
 
 
 class SchematicRenderer:

@@ -55,7 +55,7 @@ class WorldState:
 
 def salient_names(spec: SceneSpec) -> tuple[str, ...]:
     """Every magnet (hands first) and then ``"target"``."""
-    return tuple(m.name for m in layout.magnets(spec)) + ("target",)
+    return (*tuple(m.name for m in layout.magnets(spec)), "target")
 
 
 def macro_steps(spec: SceneSpec) -> tuple[MacroStep, ...]:
@@ -231,7 +231,7 @@ class World:
 
     def abstract_state(self) -> tuple[int, ...]:
         """Connection status plus target-in-goal, as a hashable tuple of 0/1."""
-        return tuple(int(v) for v in self.connection_status()) + (int(self.target_in_goal()),)
+        return (*tuple(int(v) for v in self.connection_status()), int(self.target_in_goal()))
 
     def target_in_goal(self) -> bool:
         return bool(self._poses[self._target_row, 1] < self.spec.goal.y_max)
