@@ -86,7 +86,13 @@ class PymunkBackend:
         self._add_magnet_sensors()
         self._touching: set[Pair] = set()
         self._touched: set[Pair] = set()
-        space.on_collision(MAGNET_TYPE, MAGNET_TYPE, begin=self._on_begin, separate=self._on_separate)
+        space.on_collision(
+            MAGNET_TYPE,
+            MAGNET_TYPE,
+            begin=_record_begin,
+            separate=_record_separate,
+            data=(self._shape_magnet, self._touching, self._touched),
+        )
         self._welds: dict[Pair, tuple[pymunk.Constraint, pymunk.Constraint]] = {}
         self._weld_poses: dict[Pair, tuple[float, float, float]] = {}
 
@@ -162,16 +168,6 @@ class PymunkBackend:
             self._space.add(disc)
             self._shape_magnet[disc] = site.name
 
-    def _on_begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
-        a, b = arbiter.shapes
-        key = pair(self._shape_magnet[a], self._shape_magnet[b])
-        self._touching.add(key)
-        self._touched.add(key)
-
-    def _on_separate(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
-        a, b = arbiter.shapes
-        self._touching.discard(pair(self._shape_magnet[a], self._shape_magnet[b]))
-
     # -- state ----------------------------------------------------------------------------------
 
     def get_state(self) -> BackendState:
@@ -215,7 +211,8 @@ class PymunkBackend:
             motor.rate = -float(cmd[j]) * arm.max_speed  # Chipmunk drives b.w - a.w to -rate
 
     def step(self) -> None:
-        self._touched = set(self._touching)
+        self._touched.clear()
+        self._touched.update(self._touching)
         for _ in range(self.options.substeps):
             self._space.step(self._dt)
         self._time += self.spec.physics.control_dt
@@ -288,3 +285,19 @@ class PymunkBackend:
     def close(self) -> None:
         self._closed = True
         self._welds.clear()
+
+
+# Collision callbacks are module-level functions over per-space data (no bound methods: a space
+# rebuilt by set_state must not reach back into bookkeeping that belongs to a newer space).
+def _record_begin(arbiter: pymunk.Arbiter, space: pymunk.Space, data: tuple) -> None:
+    names, touching, touched = data
+    a, b = arbiter.shapes
+    key = pair(names[a], names[b])
+    touching.add(key)
+    touched.add(key)
+
+
+def _record_separate(arbiter: pymunk.Arbiter, space: pymunk.Space, data: tuple) -> None:
+    names, touching, _ = data
+    a, b = arbiter.shapes
+    touching.discard(pair(names[a], names[b]))

@@ -101,6 +101,11 @@ def compatible(spec: SceneSpec, a: MagnetSite, b: MagnetSite) -> bool:
 
 @cache
 def compatible_pairs(spec: SceneSpec) -> tuple[tuple[str, str], ...]:
-    """Every unordered pair of magnets that may weld, in a fixed order (names sorted by site order)."""
+    """Every unordered pair of magnets that may weld, in site order; each pair's names sorted."""
     sites = magnets(spec)
-    return tuple((a.name, b.name) for i, a in enumerate(sites) for b in sites[i + 1 :] if compatible(spec, a, b))
+    return tuple(
+        (min(a.name, b.name), max(a.name, b.name))
+        for i, a in enumerate(sites)
+        for b in sites[i + 1 :]
+        if compatible(spec, a, b)
+    )

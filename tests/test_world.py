@@ -1,0 +1,128 @@
+"""World: macro-steps, the magnet rule, snapshots, reads — on the pymunk backend."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flatland_tools.spec import Layout, nominal_layout, paper_t_tool
+from flatland_tools.world import GOAL, PAIR, RELEASE, MacroStep, World, resolve_macro_step
+
+
+@pytest.fixture
+def world() -> World:
+    w = World(paper_t_tool())
+    yield w
+    w.close()
+
+
+def place_tool_on_hand(world: World, tool: str, magnet_fraction: float, arm: str, angle: float = 0.0) -> None:
+    """Reset with `tool` positioned so that its magnet at `magnet_fraction` sits on `arm`'s hand."""
+    hand = world.salient_position(f"{arm}.hand").copy()
+    length = world.spec.tool(tool).length
+    poses = dict(nominal_layout(world.spec).poses)
+    offset = magnet_fraction * length * np.array([np.cos(angle), np.sin(angle)])
+    poses[tool] = (float(hand[0] - offset[0]), float(hand[1] - offset[1]), angle)
+    world.reset(Layout(poses))
+
+
+def test_macro_steps_derived_from_spec(world: World) -> None:
+    steps = world.macro_steps
+    assert len(steps) == 31
+    assert sum(s.kind == PAIR for s in steps) == 28
+    assert steps[-3:] == (MacroStep(GOAL), MacroStep(RELEASE, "left"), MacroStep(RELEASE, "right"))
+    assert resolve_macro_step(steps, "crossbar.0 -> right.hand") == MacroStep(PAIR, "right.hand", "crossbar.0")
+    with pytest.raises(ValueError, match="valid macro-steps"):
+        resolve_macro_step(steps, "left.hand -> nose")
+
+
+def test_contact_welds_and_moves_rigidly(world: World) -> None:
+    place_tool_on_hand(world, "stem", -0.5, "left")
+    assert world.step(np.zeros(6)) == [("left.hand", "stem.0")]
+    assert world.held_by("left") == "stem"
+    assert world.success(MacroStep(PAIR, "left.hand", "stem.0"))
+    gap = []
+    for _ in range(12):  # a free-space move (pressing the tool on a wall bends a weld by mm)
+        world.step(np.array([-0.6, 0.5, -0.4, 0, 0, 0]))
+        gap.append(np.linalg.norm(world.salient_position("left.hand") - world.salient_position("stem.0")))
+    assert max(gap) < 0.001
+
+
+def test_hand_holds_one_magnet_and_release_blocks_until_apart(world: World) -> None:
+    place_tool_on_hand(world, "crossbar", 0.0, "right", angle=np.pi / 2)
+    world.step(np.zeros(6))
+    assert world.connections() == (("crossbar.1", "right.hand"),)
+    world.release("right")
+    assert world.connections() == ()
+    for _ in range(3):  # still touching: no re-weld
+        world.step(np.zeros(6))
+    assert world.connections() == ()
+    for _ in range(10):  # move the hand away, then back onto the magnet
+        world.step(np.array([0, 0, 0, 0.0, 0.0, 1.0]))
+    assert world.get_state().blocked == frozenset()
+    for _ in range(40):
+        world.step(np.array([0, 0, 0, 0.0, 0.0, -1.0]))
+        if world.connections():
+            break
+    assert world.held_by("right") == "crossbar"
+
+
+def test_same_tool_magnets_never_weld_and_tools_join_once(world: World) -> None:
+    spec = world.spec
+    poses = dict(nominal_layout(spec).poses)
+    # stem's right end on the crossbar's middle magnet
+    poses["crossbar"] = (0.8, 0.5, np.pi / 2)
+    poses["stem"] = (0.8 - spec.tool("stem").length / 2, 0.5, 0.0)
+    world.reset(Layout(poses))
+    world.step(np.zeros(6))
+    assert world.connections() == (("crossbar.1", "stem.1"),)
+    assert MacroStep(PAIR, "stem.0", "stem.1") in world.macro_steps
+    assert not world.success(MacroStep(PAIR, "stem.0", "stem.1"))
+
+
+def test_snapshot_continuation_bit_identical_100_states(world: World) -> None:
+    rng = np.random.default_rng(0)
+    for trial in range(100):
+        if trial % 10 == 0:
+            world.reset(rng)
+        for _ in range(int(rng.integers(1, 15))):
+            world.step(rng.uniform(-1, 1, 6))
+        snapshot = world.get_state()
+        commands = rng.uniform(-1, 1, (8, 6))
+        for c in commands:
+            world.step(c)
+        after_get = world.get_state()
+        world.set_state(snapshot)
+        for c in commands:
+            world.step(c)
+        after_set = world.get_state()
+        assert after_get.backend.equals(after_set.backend), f"trial {trial}"
+        assert after_get.blocked == after_set.blocked
+
+
+def test_reads_shapes_and_units(world: World) -> None:
+    world.reset(np.random.default_rng(1))
+    assert world.proprio().shape == (12,) and world.proprio().dtype == np.float32
+    np.testing.assert_allclose(world.proprio()[:6], np.concatenate([a.initial_angles for a in world.spec.arms]))
+    assert world.salient_positions().shape == (8, 2)
+    assert world.connection_status().shape == (16,)
+    assert len(world.abstract_state()) == 17
+    assert world.time == 0.0
+    world.step(np.zeros(6))
+    assert world.time == pytest.approx(0.1)
+
+
+def test_bad_commands_rejected(world: World) -> None:
+    with pytest.raises(ValueError, match=r"shape \(6,\)"):
+        world.step(np.zeros(5))
+    with pytest.raises(ValueError, match="finite"):
+        world.step(np.array([np.nan, 0, 0, 0, 0, 0]))
+    with pytest.raises(TypeError, match="real numbers"):
+        world.step(np.array(["a"] * 6))
+    with pytest.raises(ValueError, match="unknown arm"):
+        world.release("middle")
+
+
+def test_unknown_backend_named() -> None:
+    with pytest.raises(ValueError, match=r"valid backends are \['pymunk', 'pybullet'\]"):
+        World(paper_t_tool(), backend="box2d")
