@@ -1,8 +1,7 @@
 """Schematic top-down renderer: poses + spec geometry -> an RGB image, identical for every backend.
 
-Frames are drawn on a reused offscreen pygame Surface at the scene's render size (360 x 200 for the
-paper) and, for observations, smooth-scaled to the requested size (84 x 84), as the paper resized
-its frames. No engine debug drawing is used.
+Frames are drawn on a reused offscreen pygame Surface directly at the requested size (or at a
+multiple of it, then smooth-scaled down, with ``supersample``). No engine debug drawing is used.
 """
 
 from __future__ import annotations
@@ -26,17 +25,18 @@ class SchematicRenderer:
     output size is allowed (84 x 84 squashes the 1.8 : 1 arena as the paper's resize did).
     """
 
-    def __init__(self, spec: SceneSpec, width: int | None = None, height: int | None = None) -> None:
+    def __init__(
+        self, spec: SceneSpec, width: int | None = None, height: int | None = None, supersample: int = 1
+    ) -> None:
         self.spec = spec
         self.width = int(width or spec.render.width)
         self.height = int(height or spec.render.height)
         if self.width < 8 or self.height < 8:
             raise ValueError(f"image size must be at least 8 x 8 pixels, got {self.width} x {self.height}")
-        # Draw at up to twice the output size (capped by the scene's render size), then smooth-scale.
-        self._canvas_size = (
-            max(self.width, min(2 * self.width, spec.render.width)),
-            max(self.height, min(2 * self.height, spec.render.height)),
-        )
+        if not isinstance(supersample, int) or not 1 <= supersample <= 8:
+            raise ValueError(f"supersample must be an integer in [1, 8], got {supersample!r}")
+        # supersample > 1 draws larger and smooth-scales down: softer edges, ~3x the cost at 84 x 84
+        self._canvas_size = (self.width * supersample, self.height * supersample)
         self._canvas = pygame.Surface(self._canvas_size)
         self._out = (
             pygame.Surface((self.width, self.height)) if self._canvas_size != (self.width, self.height) else None
@@ -54,8 +54,8 @@ class SchematicRenderer:
         self._origin = np.array([-t, -t])
         extent = np.array([spec.arena.width + 2 * t, spec.arena.height + 2 * t])
         self._scale = np.array(self._canvas_size, dtype=float) / extent
-        self._magnet_rx, self._magnet_ry = spec.magnets.radius * self._scale
-        self._magnet_size = (max(1.0, 2 * self._magnet_rx), max(1.0, 2 * self._magnet_ry))
+        self._magnet_size = tuple(max(2.0, d) for d in 2 * spec.magnets.radius * self._scale)
+        self._magnet_rx, self._magnet_ry = self._magnet_size[0] / 2, self._magnet_size[1] / 2
         self._static = self._static_rects()
 
     def _to_pixels(self, points: np.ndarray) -> np.ndarray:

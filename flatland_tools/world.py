@@ -136,10 +136,13 @@ class World:
     # -- the magnet rule (written once for every backend) -----------------------------------------
 
     def _apply_magnet_rule(self) -> list[Pair]:
+        contacts = self.backend.magnet_contacts()
+        if not contacts:
+            return []
         made: list[Pair] = []
         busy = {m for c in self.backend.connections() for m in c}
         joined_tools = {self._owners(c) for c in self.backend.connections() if self._is_tool_pair(c)}
-        for key in sorted(self.backend.magnet_contacts()):
+        for key in sorted(contacts):
             if key not in self._compatible or key in self._blocked:
                 continue
             if key[0] in busy or key[1] in busy:

@@ -134,16 +134,16 @@ def relative_pose(pose_a: np.ndarray, pose_b: np.ndarray) -> tuple[float, float,
 
 
 def check_commands(commands: Any, size: int) -> np.ndarray:
-    """Validate joint commands: shape (size,), finite; returns float64 clipped to [-1, 1]."""
+    """Validate joint commands: shape (size,), real, finite; returns float64 clipped to [-1, 1]."""
     arr = np.asarray(commands)
+    if arr.dtype.kind not in "biuf":
+        raise TypeError(f"joint commands must be real numbers, got dtype {arr.dtype}")
     if arr.shape != (size,):
         raise ValueError(f"joint commands must have shape ({size},), got {arr.shape}")
-    if not np.issubdtype(arr.dtype, np.number) or np.issubdtype(arr.dtype, np.complexfloating):
-        raise TypeError(f"joint commands must be real numbers, got dtype {arr.dtype}")
     arr = arr.astype(np.float64)
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise ValueError(f"joint commands must be finite (no NaN or inf), got {arr.tolist()}")
-    return np.clip(arr, -1.0, 1.0)
+    return np.minimum(np.maximum(arr, -1.0), 1.0)
 
 
 def initial_state(spec: SceneSpec, start: Layout | None) -> BackendState:

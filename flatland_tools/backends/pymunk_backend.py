@@ -55,6 +55,20 @@ class PymunkBackend:
         self._magnets = layout.magnets(spec)
         self._n_joints = 3 * len(spec.arms)
         self._dt = spec.physics.control_dt / self.options.substeps
+        index = layout.body_index(spec)
+        links = [index[f"{arm.name}.link{i}"] for arm in spec.arms for i in range(3)]
+        self._link_rows = np.array(links, dtype=int)
+        # parent of each link; the shoulder's parent is the static world (a zero row appended below)
+        n_bodies = len(layout.bodies(spec))
+        self._parent_rows = np.array([n_bodies if i % 3 == 0 else links[i - 1] for i in range(len(links))], dtype=int)
+        self._max_speed = np.repeat([arm.max_speed for arm in spec.arms], 3)
+        self._batch = pymunk.batch.Buffer()
+        self._batch_fields = (
+            pymunk.batch.BodyFields.ANGLE
+            | pymunk.batch.BodyFields.POSITION
+            | pymunk.batch.BodyFields.VELOCITY
+            | pymunk.batch.BodyFields.ANGULAR_VELOCITY
+        )
         self._closed = False
         self.set_state(initial_state(spec, None))
 
@@ -95,6 +109,7 @@ class PymunkBackend:
         )
         self._welds: dict[Pair, tuple[pymunk.Constraint, pymunk.Constraint]] = {}
         self._weld_poses: dict[Pair, tuple[float, float, float]] = {}
+        self._connections: tuple[Pair, ...] = ()
 
     def _add_walls(self) -> None:
         w, h, t = self.spec.arena.width, self.spec.arena.height, self.spec.arena.wall_thickness
@@ -200,15 +215,26 @@ class PymunkBackend:
         self._time = float(state.time)
         self._commands = np.zeros(self._n_joints)
         self.apply_action(state.commands)
+        self._read()
+
+    def _read(self) -> None:
+        """Cache every body's (angle, x, y, vx, vy, omega) in one batched call, plus a zero row.
+
+        Chipmunk lists the dynamic bodies in the order they were added, then the static body.
+        """
+        self._batch.clear()
+        pymunk.batch.get_space_bodies(self._space, self._batch_fields, self._batch)
+        raw = np.frombuffer(self._batch.float_buf(), dtype=np.float64).reshape(-1, 6)
+        n = len(self._bodies)
+        self._raw = np.vstack([raw[:n], np.zeros((1, 6))])
 
     # -- control --------------------------------------------------------------------------------
 
     def apply_action(self, commands: np.ndarray) -> None:
         cmd = check_commands(commands, self._n_joints)
         self._commands = cmd
-        for j, motor in enumerate(self._motors):
-            arm = self.spec.arms[j // 3]
-            motor.rate = -float(cmd[j]) * arm.max_speed  # Chipmunk drives b.w - a.w to -rate
+        for motor, rate in zip(self._motors, (-cmd * self._max_speed).tolist(), strict=True):
+            motor.rate = rate  # Chipmunk drives b.w - a.w to -rate
 
     def step(self) -> None:
         self._touched.clear()
@@ -216,6 +242,7 @@ class PymunkBackend:
         for _ in range(self.options.substeps):
             self._space.step(self._dt)
         self._time += self.spec.physics.control_dt
+        self._read()
 
     @property
     def time(self) -> float:
@@ -224,23 +251,14 @@ class PymunkBackend:
     # -- reads ----------------------------------------------------------------------------------
 
     def body_poses(self) -> np.ndarray:
-        return np.array([(b.position.x, b.position.y, b.angle) for b in self._bodies])
+        return self._raw[:-1, [1, 2, 0]]
 
     def body_velocities(self) -> np.ndarray:
-        return np.array([(b.velocity.x, b.velocity.y, b.angular_velocity) for b in self._bodies])
+        return self._raw[:-1, 3:6].copy()
 
     def joint_states(self) -> tuple[np.ndarray, np.ndarray]:
-        angles = np.empty(self._n_joints)
-        rates = np.empty(self._n_joints)
-        index = layout.body_index(self.spec)
-        for a, arm in enumerate(self.spec.arms):
-            prev_angle = prev_rate = 0.0
-            for i in range(3):
-                body = self._bodies[index[f"{arm.name}.link{i}"]]
-                angles[3 * a + i] = body.angle - prev_angle
-                rates[3 * a + i] = body.angular_velocity - prev_rate
-                prev_angle, prev_rate = body.angle, body.angular_velocity
-        return angles, rates
+        child, parent = self._raw[self._link_rows], self._raw[self._parent_rows]
+        return child[:, 0] - parent[:, 0], child[:, 5] - parent[:, 5]
 
     def magnet_contacts(self) -> set[Pair]:
         return self._touched | self._touching
@@ -268,6 +286,7 @@ class PymunkBackend:
         self._space.add(pivot, gear)
         self._welds[key] = (pivot, gear)
         self._weld_poses[key] = rel
+        self._connections = tuple(sorted(self._welds))
 
     def disconnect(self, a: str, b: str) -> None:
         key = pair(a, b)
@@ -275,9 +294,10 @@ class PymunkBackend:
         if joints is not None:
             self._space.remove(*joints)
             del self._weld_poses[key]
+            self._connections = tuple(sorted(self._welds))
 
     def connections(self) -> tuple[Pair, ...]:
-        return tuple(sorted(self._welds))
+        return self._connections
 
     def render_native(self, width: int, height: int) -> np.ndarray:
         raise NotImplementedError("the pymunk backend has no native camera; use camera='schematic'")

@@ -1,0 +1,431 @@
+"""The paper's hierarchical loop: a Double-DQN manager proposes macro-steps, PPO workers learn them.
+
+One iteration (Algorithm 2 with Algorithm 1 inside):
+
+1. The manager sees the abstract state of its current node (connection status + target-in-goal)
+   and picks a macro-step (epsilon-greedy DDQN).
+2. The worker for that macro-step (one network per macro-step, as in the paper: each macro-step
+   has its own observation-to-action mapping and start-state distribution, so sharing one
+   network would make every new macro-step disturb the learned ones) is trained with PPO for
+   ``worker_steps`` steps from the node's k saved start states.
+3. The worker is run k times from those start states. If it succeeds often enough, the abstract
+   state reached is the next node, and its successful end states become that node's start states.
+4. The manager is rewarded with the novelty of the node reached (+ the goal reward) and learns,
+   with the SMDP discount over the primitive steps taken.
+
+Nothing here knows which sequence builds the T: every macro-step derived from the scene is open
+to the manager at every node.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+import numpy as np
+import torch
+
+from flatland_tools.agents.buffers import obs_to_tensor
+from flatland_tools.agents.curiosity import NoveltyBonus
+from flatland_tools.agents.ddqn import DDQNAgent, DDQNConfig
+from flatland_tools.agents.networks import MLPActorCritic, WorkerNet
+from flatland_tools.agents.ppo import PPOConfig, make_vec_env, train_ppo
+from flatland_tools.envs import FrameStackImage, SubtaskEnv
+from flatland_tools.world import RELEASE, MacroStep, World, WorldState
+
+Node = tuple[int, ...]
+
+
+@dataclass
+class HRLConfig:
+    """Everything a run needs; every number is a field (saved as ``config.json`` in the run)."""
+
+    scene: str = "paper_t_tool"
+    backend: str = "pymunk"
+    inputs: str = "vision+proprio"
+    seed: int = 0
+    iterations: int = 200
+    """Manager decisions (each trains and runs one worker)."""
+    worker_steps: int = 8192
+    """PPO environment steps per decision."""
+    worker_max_steps: int = 300
+    """Step cap of one sub-task episode (control steps of 0.1 s)."""
+    k_start_states: int = 5
+    success_threshold: float = 0.6
+    """Fraction of the k worker runs that must succeed for the manager to move to the new node."""
+    max_depth: int = 6
+    """Macro-steps per manager episode."""
+    novelty_scale: float = 1.0
+    goal_reward: float = 10.0
+    frame_stack: int = 4
+    eval_episodes: int = 100
+    ppo: PPOConfig = field(default_factory=lambda: PPOConfig(anneal_lr=False, ent_coef=0.0))
+    ddqn: DDQNConfig = field(default_factory=lambda: DDQNConfig(gamma=0.999, eps_decay_steps=150))
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> HRLConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown config field(s) {unknown}; valid fields are {sorted(known)}")
+        data = dict(data)
+        ppo = PPOConfig(**data.pop("ppo", {}))
+        ddqn_data = dict(data.pop("ddqn", {}))
+        if "adam_betas" in ddqn_data:
+            ddqn_data["adam_betas"] = tuple(ddqn_data["adam_betas"])
+        return cls(**data, ppo=ppo, ddqn=DDQNConfig(**ddqn_data))
+
+
+PROFILES: dict[str, dict[str, Any]] = {
+    # seconds: CI and the smoke test
+    "smoke": {
+        "iterations": 6,
+        "worker_steps": 1024,
+        "worker_max_steps": 60,
+        "k_start_states": 3,
+        "eval_episodes": 3,
+        "ppo": {"num_envs": 4, "num_steps": 64, "minibatch_size": 128, "update_epochs": 2, "anneal_lr": False},
+        "ddqn": {"gamma": 0.999, "eps_decay_steps": 4},
+    },
+    # minutes to an hour on 2 CPU cores
+    "quick": {
+        "iterations": 120,
+        "worker_steps": 8192,
+        "eval_episodes": 20,
+        "ppo": {"num_envs": 8, "num_steps": 128, "minibatch_size": 256, "update_epochs": 4, "anneal_lr": False},
+        "ddqn": {"gamma": 0.999, "eps_decay_steps": 80},
+    },
+    # the full budget
+    "paper": {
+        "iterations": 600,
+        "worker_steps": 32768,
+        "eval_episodes": 100,
+        "ppo": {"num_envs": 8, "num_steps": 128, "minibatch_size": 256, "update_epochs": 4, "anneal_lr": False},
+        "ddqn": {"gamma": 0.999, "eps_decay_steps": 400},
+    },
+}
+
+
+def profile_config(profile: str, **overrides: Any) -> HRLConfig:
+    """The `HRLConfig` of a named profile (``smoke``, ``quick``, ``paper``) with field overrides."""
+    if profile not in PROFILES:
+        raise ValueError(f"unknown profile {profile!r}; valid profiles are {sorted(PROFILES)}")
+    data = {**HRLConfig().to_dict(), **_deep_merge(HRLConfig().to_dict(), PROFILES[profile])}
+    return HRLConfig.from_dict(_deep_merge(data, overrides))
+
+
+def _deep_merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in extra.items():
+        out[key] = _deep_merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+# -- workers ------------------------------------------------------------------------------------
+
+
+def make_subtask_env(config: HRLConfig, macro: MacroStep, pool: list[WorldState] | None) -> Any:
+    """The worker's environment: `SubtaskEnv` (+ frame stack for images)."""
+    env = SubtaskEnv(
+        scene=config.scene,
+        backend=config.backend,
+        inputs=config.inputs,
+        macro_step=macro,
+        start_states=pool,
+        max_steps=config.worker_max_steps,
+    )
+    return FrameStackImage(env, config.frame_stack) if config.inputs != "state" else env
+
+
+def make_worker_net(config: HRLConfig, env: Any) -> torch.nn.Module:
+    """The paper's network for pixels (vision or vision+proprio); an MLP for the ``state`` input."""
+    if config.inputs == "state":
+        return MLPActorCritic(env.observation_space["state"].shape[0], env.action_space.shape[0], hidden=128)
+    return WorkerNet.from_spaces(env.observation_space, env.action_space)
+
+
+class _StateKey(torch.nn.Module):
+    """Adapts an MLP actor-critic to Dict({"state": ...}) observations."""
+
+    def __init__(self, net: MLPActorCritic) -> None:
+        super().__init__()
+        self.net = net
+
+    def get_value(self, obs: Any) -> torch.Tensor:
+        return self.net.get_value(obs["state"])
+
+    def get_action_and_value(self, obs: Any, action: Any = None, **kwargs: Any) -> Any:
+        return self.net.get_action_and_value(obs["state"], action, **kwargs)
+
+
+@dataclass
+class Worker:
+    """One macro-step's policy, its optimizer, and its training record."""
+
+    macro: MacroStep
+    net: torch.nn.Module
+    optimizer: torch.optim.Optimizer
+    steps: int = 0
+    rewards: list[float] = field(default_factory=list)
+    """Mean episode return of each training chunk (for the Fig. 4 curves)."""
+    success: list[float] = field(default_factory=list)
+
+    def policy(self) -> torch.nn.Module:
+        return _StateKey(self.net) if isinstance(self.net, MLPActorCritic) else self.net
+
+
+def act_greedy(policy: torch.nn.Module, obs: dict[str, np.ndarray]) -> np.ndarray:
+    """The policy's mean action for one observation, clipped to [-1, 1]."""
+    with torch.no_grad():
+        batch = {k: v.unsqueeze(0) for k, v in obs_to_tensor(obs, torch.device("cpu")).items()}
+        action, *_ = policy.get_action_and_value(batch, deterministic=True)
+    return np.clip(action[0].numpy(), -1.0, 1.0)
+
+
+def run_worker(
+    config: HRLConfig, worker: Worker | None, macro: MacroStep, pool: list[WorldState] | None, seed: int
+) -> list[tuple[bool, int, WorldState, Node]]:
+    """Run the worker greedily k times (release macro-steps need no worker).
+
+    Returns (success, steps, end state, end abstract state) per run.
+    """
+    env = make_subtask_env(config, macro, pool)
+    results = []
+    for i in range(config.k_start_states):
+        obs, info = env.reset(seed=seed + i)
+        done, steps = False, 0
+        while not done:
+            action = (
+                np.zeros(env.action_space.shape, np.float32) if worker is None else act_greedy(worker.policy(), obs)
+            )
+            obs, _, terminated, truncated, info = env.step(action)
+            steps += 1
+            done = terminated or truncated
+        world: World = env.unwrapped.world
+        results.append((bool(info["is_success"]), steps, world.get_state(), world.abstract_state()))
+    env.close()
+    return results
+
+
+# -- the loop -----------------------------------------------------------------------------------
+
+
+class HRLTrainer:
+    """State of a hierarchical run: manager, workers, novelty, start-state pools, discovered edges."""
+
+    def __init__(self, config: HRLConfig) -> None:
+        self.config = config
+        torch.manual_seed(config.seed)
+        probe = World(_resolve(config.scene), config.backend)
+        self.macro_steps = probe.macro_steps
+        self.root: Node = probe.abstract_state()
+        probe.close()
+        config.ddqn.seed = config.seed
+        self.manager = DDQNAgent(len(self.root), len(self.macro_steps), config.ddqn)
+        self.novelty = NoveltyBonus(config.novelty_scale)
+        self.novelty(self.root)
+        self.workers: dict[str, Worker] = {}
+        self.pools: dict[Node, list[WorldState]] = {}
+        self.edges: dict[tuple[Node, int], tuple[Node, float, float]] = {}
+        """(node, macro index) -> (next node, success rate, mean steps) of the latest attempt."""
+        self.node = self.root
+        self.depth = 0
+        self.iteration = 0
+        self.env_steps = 0
+        self.rng = np.random.default_rng(config.seed)
+
+    def worker(self, macro: MacroStep) -> Worker:
+        if macro.label not in self.workers:
+            env = make_subtask_env(self.config, macro, None)
+            net = make_worker_net(self.config, env)
+            env.close()
+            cfg = self.config.ppo
+            optimizer = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate, eps=cfg.adam_eps)
+            self.workers[macro.label] = Worker(macro, net, optimizer)
+        return self.workers[macro.label]
+
+    def train_worker(self, worker: Worker, pool: list[WorldState] | None) -> dict[str, Any]:
+        cfg = self.config
+        envs = make_vec_env(lambda: make_subtask_env(cfg, worker.macro, pool), cfg.ppo.num_envs)
+        ppo_cfg = PPOConfig(**{**cfg.ppo.to_dict(), "seed": int(self.rng.integers(2**31))})
+        stats = train_ppo(envs, worker.policy(), ppo_cfg, cfg.worker_steps, optimizer=worker.optimizer)
+        envs.close()
+        worker.steps += stats["global_step"]
+        self.env_steps += stats["global_step"]
+        returns, success = stats["episode_returns"], stats["episode_success"]
+        worker.rewards.append(float(np.mean(returns)) if returns else math.nan)
+        worker.success.append(float(np.mean(success)) if success else math.nan)
+        return stats
+
+    def step(self) -> dict[str, Any]:
+        """One manager decision; returns the iteration's metrics."""
+        cfg = self.config
+        obs = np.asarray(self.node, np.float32)
+        action = self.manager.act(obs)
+        macro = self.macro_steps[action]
+        pool = self.pools.get(self.node)
+        worker = None
+        if macro.kind != RELEASE:
+            worker = self.worker(macro)
+            self.train_worker(worker, pool)
+        runs = run_worker(cfg, worker, macro, pool, seed=int(self.rng.integers(2**31)))
+        self.env_steps += sum(r[1] for r in runs)
+        successes = [r for r in runs if r[0]]
+        rate = len(successes) / len(runs)
+        steps = float(np.mean([r[1] for r in successes])) if successes else float(cfg.worker_max_steps)
+        next_node = self.node
+        if rate >= cfg.success_threshold:
+            ends: dict[Node, list[WorldState]] = {}
+            for _, _, state, node in successes:
+                ends.setdefault(node, []).append(state)
+            next_node = max(ends, key=lambda n: len(ends[n]))
+            if next_node != self.node:
+                self.pools[next_node] = ends[next_node]
+        goal = bool(next_node[-1])
+        reward = self.novelty(next_node) + (cfg.goal_reward if goal else 0.0)
+        self.edges[(self.node, action)] = (next_node, rate, steps)
+        self.manager.observe(obs, action, reward, np.asarray(next_node, np.float32), goal, max(1, round(steps)))
+        self.iteration += 1
+        self.depth += 1
+        metrics = {
+            "iteration": self.iteration,
+            "env_steps": self.env_steps,
+            "macro_step": macro.label,
+            "depth": self.depth,
+            "worker_success": rate,
+            "worker_steps": steps,
+            "reward": reward,
+            "novel_states": len(self.novelty),
+            "epsilon": self.manager.epsilon(),
+            "goal": goal,
+        }
+        self.node = next_node
+        if goal or self.depth >= cfg.max_depth:
+            self.node, self.depth = self.root, 0
+        return metrics
+
+    def greedy_sequence(self) -> list[MacroStep]:
+        """The manager's greedy plan from the root, following the transitions it has seen."""
+        node, plan, seen = self.root, [], set()
+        for _ in range(self.config.max_depth):
+            action = int(self.manager.q_values(np.asarray(node, np.float32)).argmax())
+            plan.append(self.macro_steps[action])
+            edge = self.edges.get((node, action))
+            if edge is None or edge[0] == node or (node, action) in seen:
+                break
+            seen.add((node, action))
+            node = edge[0]
+            if node[-1]:
+                break
+        return plan
+
+    def train(self, until: int, callback: Callable[[dict[str, Any]], None] | None = None) -> None:
+        """Run manager decisions until `until` iterations in total."""
+        while self.iteration < until:
+            metrics = self.step()
+            if callback is not None:
+                callback(metrics)
+
+
+def _resolve(scene: str) -> Any:
+    from flatland_tools.spec import resolve_scene
+
+    return resolve_scene(scene)
+
+
+# -- checkpoints: tensors and Python primitives only (torch.load(weights_only=True)) -------------
+
+
+def world_state_to_dict(state: WorldState) -> dict[str, Any]:
+    b = state.backend
+    return {
+        "time": b.time,
+        "poses": torch.from_numpy(b.poses.copy()),
+        "velocities": torch.from_numpy(b.velocities.copy()),
+        "joint_angles": torch.from_numpy(b.joint_angles.copy()),
+        "joint_velocities": torch.from_numpy(b.joint_velocities.copy()),
+        "commands": torch.from_numpy(b.commands.copy()),
+        "connections": [list(c) for c in b.connections],
+        "weld_poses": [[list(k), list(v)] for k, v in b.weld_poses.items()],
+        "blocked": sorted(list(p) for p in state.blocked),
+    }
+
+
+def world_state_from_dict(data: dict[str, Any]) -> WorldState:
+    from flatland_tools.backends import BackendState
+
+    backend = BackendState(
+        time=float(data["time"]),
+        poses=data["poses"].numpy().copy(),
+        velocities=data["velocities"].numpy().copy(),
+        joint_angles=data["joint_angles"].numpy().copy(),
+        joint_velocities=data["joint_velocities"].numpy().copy(),
+        commands=data["commands"].numpy().copy(),
+        connections=tuple(tuple(c) for c in data["connections"]),
+        weld_poses={tuple(k): tuple(v) for k, v in data["weld_poses"]},
+    )
+    return WorldState(backend, frozenset(tuple(p) for p in data["blocked"]))
+
+
+def trainer_state_dict(trainer: HRLTrainer) -> dict[str, Any]:
+    """Everything needed to resume the run exactly where it stopped."""
+    return {
+        "format": "flatland_tools.hrl/1",
+        "config": trainer.config.to_dict(),
+        "iteration": trainer.iteration,
+        "env_steps": trainer.env_steps,
+        "node": list(trainer.node),
+        "depth": trainer.depth,
+        "manager": trainer.manager.state_dict(),
+        "novelty": trainer.novelty.state_dict(),
+        "workers": {
+            label: {
+                "net": w.net.state_dict(),
+                "optimizer": w.optimizer.state_dict(),
+                "steps": w.steps,
+                "rewards": list(w.rewards),
+                "success": list(w.success),
+            }
+            for label, w in trainer.workers.items()
+        },
+        "pools": [[list(node), [world_state_to_dict(s) for s in states]] for node, states in trainer.pools.items()],
+        "edges": [
+            [list(node), action, list(nxt), rate, steps] for (node, action), (nxt, rate, steps) in trainer.edges.items()
+        ],
+        "rng": trainer.rng.bit_generator.state,
+        "torch_rng": torch.get_rng_state(),
+    }
+
+
+def load_trainer(state: dict[str, Any]) -> HRLTrainer:
+    """Rebuild an `HRLTrainer` from `trainer_state_dict` output."""
+    if state.get("format") != "flatland_tools.hrl/1":
+        raise ValueError(f"not a flatland_tools HRL checkpoint (format {state.get('format')!r})")
+    trainer = HRLTrainer(HRLConfig.from_dict(state["config"]))
+    trainer.iteration = int(state["iteration"])
+    trainer.env_steps = int(state["env_steps"])
+    trainer.node = tuple(state["node"])
+    trainer.depth = int(state["depth"])
+    trainer.manager.load_state_dict(state["manager"])
+    trainer.novelty.load_state_dict(state["novelty"])
+    labels = {m.label: m for m in trainer.macro_steps}
+    for label, data in state["workers"].items():
+        if label not in labels:
+            raise ValueError(f"checkpoint has a worker for {label!r}, which this scene does not have")
+        worker = trainer.worker(labels[label])
+        worker.net.load_state_dict(data["net"])
+        worker.optimizer.load_state_dict(data["optimizer"])
+        worker.steps, worker.rewards, worker.success = int(data["steps"]), list(data["rewards"]), list(data["success"])
+    trainer.pools = {tuple(node): [world_state_from_dict(s) for s in states] for node, states in state["pools"]}
+    trainer.edges = {
+        (tuple(node), int(action)): (tuple(nxt), float(rate), float(steps))
+        for node, action, nxt, rate, steps in state["edges"]
+    }
+    trainer.rng.bit_generator.state = state["rng"]
+    torch.set_rng_state(state["torch_rng"])
+    return trainer

@@ -1,0 +1,1 @@
+"""Reports: paper-layout tables, reward curves, film strips and episode videos."""

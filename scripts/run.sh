@@ -1,0 +1,8 @@
+#!/usr/bin/env bash
+# Set everything up, then run the main job: a short hierarchical training run on pymunk,
+# evaluated, with its report in runs/quick/.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh
+export SDL_VIDEODRIVER=dummy
+.venv/bin/flatland-train --backend pymunk --profile quick --out runs/quick "$@"
