@@ -1,0 +1,129 @@
+"""Evaluate a trained hierarchy: run the manager's greedy sequence with the learned workers.
+
+Per episode (a fresh seeded layout), the macro-steps of the sequence run in order in a
+`ManagerEnv`; a macro-step that fails ends the episode. Reported per macro-step: success rate
+among the episodes that reached it, and mean/std primitive steps of its successes.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from flatland_tools.agents.hrl import HRLConfig, Worker, act_greedy
+from flatland_tools.envs import ManagerEnv, WorkerPolicy
+from flatland_tools.world import MacroStep, World
+
+
+class LearnedWorker:
+    """A `WorkerPolicy` that runs the learned network of each macro-step on stacked frames."""
+
+    def __init__(self, workers: dict[str, Worker], frame_stack: int) -> None:
+        self.workers = workers
+        self.frame_stack = frame_stack
+        self._frames: deque[np.ndarray] = deque(maxlen=frame_stack)
+        self._policy: Any = None
+
+    def begin(self, world: World, step: MacroStep) -> None:
+        worker = self.workers.get(step.label)
+        self._policy = worker.policy() if worker is not None else None
+        self._frames.clear()
+
+    def act(self, world: World, step: MacroStep, observe: Any) -> np.ndarray:
+        if self._policy is None:
+            return np.zeros(world.n_joints)
+        obs = observe()
+        if "image" in obs:
+            if not self._frames:
+                self._frames.extend([obs["image"]] * self.frame_stack)
+            else:
+                self._frames.append(obs["image"])
+            obs = {**obs, "image": np.stack(self._frames)}
+        return act_greedy(self._policy, obs)
+
+
+@dataclass
+class EvalResult:
+    """Outcome of evaluating one sequence over many episodes."""
+
+    sequence: list[str]
+    episodes: int
+    overall_success: float
+    subtask_success: list[float] = field(default_factory=list)
+    """Per macro-step: successes / episodes that reached it (NaN if none reached it)."""
+    subtask_steps_mean: list[float] = field(default_factory=list)
+    subtask_steps_std: list[float] = field(default_factory=list)
+    overall_steps_mean: float = float("nan")
+    overall_steps_std: float = float("nan")
+    per_episode: list[dict[str, Any]] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: v for k, v in self.__dict__.items()}
+
+
+def evaluate_sequence(
+    config: HRLConfig,
+    sequence: list[MacroStep],
+    worker: WorkerPolicy | None,
+    episodes: int,
+    seed: int = 0,
+    backend: str | None = None,
+    camera: str = "schematic",
+    frame_hook_factory: Any = None,
+) -> EvalResult:
+    """Run `sequence` with `worker` (None: the scripted oracle) on `episodes` seeded layouts."""
+    env = ManagerEnv(
+        scene=config.scene,
+        backend=backend or config.backend,
+        inputs=config.inputs,
+        camera=camera,
+        worker=worker,
+        max_worker_steps=config.worker_max_steps,
+        max_macro_steps=max(1, len(sequence)),
+    )
+    index = {m: i for i, m in enumerate(env.macro_steps)}
+    reached = np.zeros(len(sequence))
+    succeeded = np.zeros(len(sequence))
+    steps: list[list[int]] = [[] for _ in sequence]
+    totals, per_episode, wins = [], [], 0
+    for ep in range(episodes):
+        env.reset(seed=seed + ep)
+        if frame_hook_factory is not None:
+            env.frame_hook = frame_hook_factory(env, ep)
+        record, total, success = [], 0, False
+        for i, macro in enumerate(sequence):
+            reached[i] += 1
+            _, _, terminated, _, info = env.step(index[macro])
+            total += info["primitive_steps"]
+            record.append(
+                {"macro_step": macro.label, "success": info["macro_success"], "steps": info["primitive_steps"]}
+            )
+            if not info["macro_success"]:
+                break
+            succeeded[i] += 1
+            steps[i].append(info["primitive_steps"])
+            if terminated:
+                success = True
+                break
+        success = success or env.world.target_in_goal()
+        wins += success
+        if success:
+            totals.append(total)
+        per_episode.append({"seed": seed + ep, "success": success, "steps": total, "macro_steps": record})
+    env.close()
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rates = np.where(reached > 0, succeeded / np.maximum(reached, 1), np.nan)
+    return EvalResult(
+        sequence=[m.label for m in sequence],
+        episodes=episodes,
+        overall_success=wins / max(episodes, 1),
+        subtask_success=[float(r) for r in rates],
+        subtask_steps_mean=[float(np.mean(s)) if s else float("nan") for s in steps],
+        subtask_steps_std=[float(np.std(s)) if s else float("nan") for s in steps],
+        overall_steps_mean=float(np.mean(totals)) if totals else float("nan"),
+        overall_steps_std=float(np.std(totals)) if totals else float("nan"),
+        per_episode=per_episode,
+    )

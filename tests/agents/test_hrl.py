@@ -1,0 +1,92 @@
+"""The hierarchical loop: a worker really learns a reaching sub-task; the manager loop runs,
+checkpoints round-trip with weights_only, and flatland-train writes a resumable run directory."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from flatland_tools import runs
+from flatland_tools.agents.hrl import (
+    HRLTrainer,
+    _StateKey,
+    load_trainer,
+    make_subtask_env,
+    make_worker_net,
+    profile_config,
+    trainer_state_dict,
+)
+from flatland_tools.agents.ppo import PPOConfig, evaluate_policy, make_vec_env, train_ppo
+from flatland_tools.cli import train_main
+from flatland_tools.world import resolve_macro_step
+
+
+def test_worker_learns_to_reach_the_crossbar() -> None:
+    """PPO on `right.hand -> crossbar.1` (state input): success rises far above the random policy's."""
+    torch.manual_seed(0)
+    cfg = profile_config("smoke", inputs="state", worker_max_steps=100)
+    probe = make_subtask_env(cfg, "right.hand -> crossbar.1", None)
+    macro = probe.unwrapped.macro_step
+    policy = _StateKey(make_worker_net(cfg, probe))
+
+    def success() -> float:
+        return float(np.mean(evaluate_policy(probe, policy, episodes=10, seed=100)["success"]))
+
+    before = success()
+    envs = make_vec_env(lambda: make_subtask_env(cfg, macro, None), 8)
+    ppo = PPOConfig(num_envs=8, num_steps=64, minibatch_size=256, anneal_lr=False, learning_rate=1e-3, seed=0)
+    train_ppo(envs, policy, ppo, 12_288)
+    after = success()
+    assert before <= 0.2
+    assert after >= 0.7, (before, after)
+
+
+def test_trainer_checkpoint_round_trip(tmp_path: Path) -> None:
+    cfg = profile_config("smoke", inputs="state", iterations=3)
+    trainer = HRLTrainer(cfg)
+    trainer.train(3)
+    runs.save_checkpoint(tmp_path, trainer_state_dict(trainer))
+    restored = load_trainer(runs.load_checkpoint(tmp_path))
+    assert restored.iteration == 3 and restored.env_steps == trainer.env_steps
+    assert set(restored.workers) == set(trainer.workers)
+    assert restored.edges == trainer.edges
+    obs = np.asarray(trainer.root, np.float32)
+    torch.testing.assert_close(restored.manager.q_values(obs), trainer.manager.q_values(obs))
+    # the two continue identically
+    assert trainer.step()["macro_step"] == restored.step()["macro_step"]
+
+
+def test_macro_step_names_resolve() -> None:
+    cfg = profile_config("smoke")
+    trainer = HRLTrainer(cfg)
+    assert len(trainer.macro_steps) == 31
+    assert resolve_macro_step(trainer.macro_steps, 0) == trainer.macro_steps[0]
+
+
+def test_flatland_train_smoke_writes_a_resumable_run(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "run"
+    train_main(["--profile", "smoke", "--iterations", "3", "--out", str(out)])
+    for name in (runs.CONFIG, runs.CHECKPOINT, runs.METRICS, runs.SEQUENCE, runs.SUMMARY, "eval.json"):
+        assert (out / name).is_file(), name
+    assert len(runs.read_metrics(out)) == 3
+    state = torch.load(out / runs.CHECKPOINT, weights_only=True)
+    assert state["iteration"] == 3
+    with pytest.raises(SystemExit):
+        train_main(["--profile", "smoke", "--out", str(out)])  # never overwrites a run
+    assert "already holds a run" in capsys.readouterr().err
+    train_main(["--out", str(out), "--resume", "--iterations", "4", "--no-eval"])
+    assert len(runs.read_metrics(out)) == 4
+    assert json.loads((out / runs.SUMMARY).read_text())["iterations"] == 4
+
+
+def test_resume_rejects_corrupt_checkpoint(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    (tmp_path / "checkpoints").mkdir()
+    (tmp_path / runs.CHECKPOINT).write_bytes(b"not a checkpoint")
+    with pytest.raises(SystemExit):
+        train_main(["--out", str(tmp_path), "--resume"])
+    assert "corrupt" in capsys.readouterr().err
+    assert (tmp_path / runs.CHECKPOINT).read_bytes() == b"not a checkpoint"
