@@ -58,7 +58,14 @@ class HRLConfig:
     max_depth: int = 6
     """Macro-steps per manager episode."""
     novelty_scale: float = 1.0
+    novelty_mode: str = "first_visit"
+    """``first_visit`` (the paper's "new state" reward) or ``inverse_sqrt`` (1/sqrt(visits))."""
     goal_reward: float = 10.0
+    progress_scale: float = 1.0
+    """Manager bonus per unit rise of a worker's success rate at a node (learning progress)."""
+    restart_from_known: float = 0.5
+    """Probability that a manager episode starts at a discovered node (from its saved start states)
+    instead of the initial one, picked with weight 1/sqrt(visits) (Go-Explore style)."""
     frame_stack: int = 4
     eval_episodes: int = 100
     ppo: PPOConfig = field(default_factory=lambda: PPOConfig(anneal_lr=False, ent_coef=0.0))
@@ -98,7 +105,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         "worker_steps": 8192,
         "eval_episodes": 20,
         "ppo": {"num_envs": 8, "num_steps": 128, "minibatch_size": 256, "update_epochs": 4, "anneal_lr": False},
-        "ddqn": {"gamma": 0.999, "eps_decay_steps": 80},
+        "ddqn": {"gamma": 0.999, "eps_decay_steps": 90},
     },
     # the full budget
     "paper": {
@@ -106,7 +113,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         "worker_steps": 32768,
         "eval_episodes": 100,
         "ppo": {"num_envs": 8, "num_steps": 128, "minibatch_size": 256, "update_epochs": 4, "anneal_lr": False},
-        "ddqn": {"gamma": 0.999, "eps_decay_steps": 400},
+        "ddqn": {"gamma": 0.999, "eps_decay_steps": 450},
     },
 }
 
@@ -227,7 +234,7 @@ class HRLTrainer:
         probe.close()
         config.ddqn.seed = config.seed
         self.manager = DDQNAgent(len(self.root), len(self.macro_steps), config.ddqn)
-        self.novelty = NoveltyBonus(config.novelty_scale)
+        self.novelty = NoveltyBonus(config.novelty_scale, config.novelty_mode)
         self.novelty(self.root)
         self.workers: dict[str, Worker] = {}
         self.pools: dict[Node, list[WorldState]] = {}
@@ -270,7 +277,7 @@ class HRLTrainer:
         macro = self.macro_steps[action]
         pool = self.pools.get(self.node)
         worker = None
-        if macro.kind != RELEASE:
+        if macro.kind != RELEASE and not self._already_done(macro, pool):
             worker = self.worker(macro)
             self.train_worker(worker, pool)
         runs = run_worker(cfg, worker, macro, pool, seed=int(self.rng.integers(2**31)))
@@ -287,7 +294,11 @@ class HRLTrainer:
             if next_node != self.node:
                 self.pools[next_node] = ends[next_node]
         goal = bool(next_node[-1])
-        reward = self.novelty(next_node) + (cfg.goal_reward if goal else 0.0)
+        moved = next_node != self.node  # staying put (a failed macro-step) earns no novelty
+        previous = self.edges.get((self.node, action))
+        progress = max(0.0, rate - previous[1]) if previous is not None else 0.0
+        reward = (self.novelty(next_node) if moved else 0.0) + (cfg.goal_reward if goal else 0.0)
+        reward += cfg.progress_scale * progress if macro.kind != RELEASE else 0.0
         self.edges[(self.node, action)] = (next_node, rate, steps)
         self.manager.observe(obs, action, reward, np.asarray(next_node, np.float32), goal, max(1, round(steps)))
         self.iteration += 1
@@ -306,8 +317,30 @@ class HRLTrainer:
         }
         self.node = next_node
         if goal or self.depth >= cfg.max_depth:
-            self.node, self.depth = self.root, 0
+            self.node, self.depth = self._episode_start(), 0
         return metrics
+
+    def _episode_start(self) -> Node:
+        """The initial node, or (with probability `restart_from_known`) a discovered one."""
+        known = [n for n in self.pools if not n[-1]]
+        if not known or self.rng.random() >= self.config.restart_from_known:
+            return self.root
+        weights = np.array([1.0 / math.sqrt(1 + self.novelty.count(n)) for n in known])
+        return known[int(self.rng.choice(len(known), p=weights / weights.sum()))]
+
+    def _already_done(self, macro: MacroStep, pool: list[WorldState] | None) -> bool:
+        """Whether `macro` holds in every start state of the node (nothing to learn there)."""
+        if pool is None:
+            return False
+        world = World(_resolve(self.config.scene), self.config.backend)
+        try:
+            for state in pool:
+                world.set_state(state)
+                if not world.success(macro):
+                    return False
+            return True
+        finally:
+            world.close()
 
     def greedy_sequence(self) -> list[MacroStep]:
         """The manager's greedy plan from the root, following the transitions it has seen."""
