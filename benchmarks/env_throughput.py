@@ -20,9 +20,9 @@ import numpy as np
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
-from flatland_tools.envs import ToolEnv  # noqa: E402
-from flatland_tools.spec import paper_t_tool  # noqa: E402
-from flatland_tools.world import World  # noqa: E402
+from flatland_tools.envs import ToolEnv
+from flatland_tools.spec import paper_t_tool
+from flatland_tools.world import World
 
 
 def rate(step: Callable[[int], None], steps: int, repeats: int) -> float:
@@ -79,8 +79,7 @@ def bench_backend(name: str, steps: int, repeats: int) -> None:
 
     cameras = ["schematic"] + (["native"] if name == "pybullet" else [])
     configs = [("ToolEnv state obs", {"inputs": "state"})] + [
-        (f"ToolEnv 84x84 {camera} image+proprio", {"inputs": "vision+proprio", "camera": camera})
-        for camera in cameras
+        (f"ToolEnv 84x84 {camera} image+proprio", {"inputs": "vision+proprio", "camera": camera}) for camera in cameras
     ]
     for label, kwargs in configs:
         env = ToolEnv(backend=name, **kwargs)

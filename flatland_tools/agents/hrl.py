@@ -62,6 +62,9 @@ class HRLConfig:
     """``first_visit`` (the paper's "new state" reward) or ``inverse_sqrt`` (1/sqrt(visits))."""
     goal_reward: float = 10.0
     progress_scale: float = 1.0
+    decision_cost: float = 0.1
+    """Manager reward paid for every decision: repeated failures and loops look worse than
+    untried macro-steps (whose Q-values start near 0), so the manager keeps exploring."""
     """Manager bonus per unit rise of a worker's success rate at a node (learning progress)."""
     restart_from_known: float = 0.5
     """Probability that a manager episode starts at a discovered node (from its saved start states)
@@ -299,6 +302,7 @@ class HRLTrainer:
         progress = max(0.0, rate - previous[1]) if previous is not None else 0.0
         reward = (self.novelty(next_node) if moved else 0.0) + (cfg.goal_reward if goal else 0.0)
         reward += cfg.progress_scale * progress if macro.kind != RELEASE else 0.0
+        reward -= cfg.decision_cost
         self.edges[(self.node, action)] = (next_node, rate, steps)
         self.manager.observe(obs, action, reward, np.asarray(next_node, np.float32), goal, max(1, round(steps)))
         self.iteration += 1
