@@ -50,7 +50,7 @@ def raw_stepper(world: World) -> Callable[[int], None]:
                 space.step(dt)
 
         return step
-    client, n = backend._client, backend.options.substeps
+    client, n = backend._p, backend.options.substeps
 
     def step(_: int) -> None:
         for _ in range(n):
