@@ -7,7 +7,7 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
-from flatland_tools.spec.scene import ArmSpec, Jitter, SceneSpec, SpecError, TargetSpec, ToolSpec
+from flatland_tools.spec.scene import ArenaSpec, ArmSpec, Jitter, SceneSpec, SpecError, TargetSpec, ToolSpec
 from flatland_tools.spec.serialize import load
 
 DEG = math.pi / 180
@@ -17,8 +17,8 @@ def paper_t_tool() -> SceneSpec:
     """The paper's Fig. 1: two arms at the bottom, a two-joint tool (stem) on the left, a
     three-joint tool (crossbar) on the right, the target near the top out of bare reach."""
     arms = (
-        ArmSpec(name="left", base=(0.55, 0.0), initial_angles=(120 * DEG, -60 * DEG, -30 * DEG)),
-        ArmSpec(name="right", base=(1.25, 0.0), initial_angles=(60 * DEG, 60 * DEG, 30 * DEG)),
+        ArmSpec(name="left", base=(0.45, 0.0), initial_angles=(120 * DEG, -60 * DEG, -30 * DEG)),
+        ArmSpec(name="right", base=(1.35, 0.0), initial_angles=(60 * DEG, 60 * DEG, 30 * DEG)),
     )
     tools = (
         ToolSpec(
@@ -32,14 +32,14 @@ def paper_t_tool() -> SceneSpec:
         ToolSpec(
             name="crossbar",
             length=0.40,
-            position=(1.58, 0.45),
+            position=(1.65, 0.45),
             angle=90 * DEG,
             magnets=(-0.5, 0.0, 0.5),
             jitter=Jitter(x=0.03, y=0.05, angle=20 * DEG),
         ),
     )
-    target = TargetSpec(size=0.08, mass=0.5, position=(0.90, 0.84), jitter=Jitter(x=0.10, y=0.02))
-    return SceneSpec(name="paper_t_tool", arms=arms, tools=tools, target=target)
+    target = TargetSpec(size=0.08, mass=0.5, position=(0.90, 0.99), jitter=Jitter(x=0.05, y=0.003))
+    return SceneSpec(name="paper_t_tool", arena=ArenaSpec(height=1.10), arms=arms, tools=tools, target=target)
 
 
 def single_stick() -> SceneSpec:
