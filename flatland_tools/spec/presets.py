@@ -7,7 +7,7 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
-from flatland_tools.spec.scene import ArenaSpec, ArmSpec, Jitter, SceneSpec, SpecError, TargetSpec, ToolSpec
+from flatland_tools.spec.scene import ArenaSpec, ArmSpec, Jitter, RenderSpec, SceneSpec, SpecError, TargetSpec, ToolSpec
 from flatland_tools.spec.serialize import load
 
 DEG = math.pi / 180
@@ -39,7 +39,11 @@ def paper_t_tool() -> SceneSpec:
         ),
     )
     target = TargetSpec(size=0.08, mass=0.5, position=(0.90, 0.99), jitter=Jitter(x=0.05, y=0.003))
-    return SceneSpec(name="paper_t_tool", arena=ArenaSpec(height=1.10), arms=arms, tools=tools, target=target)
+    # The arena is taller than the paper's 1.8 : 1 so that the target sits under the top wall where
+    # only the T (held 0.35 m below its crossbar) can hook it; frames keep the arena's aspect.
+    arena = ArenaSpec(height=1.10)
+    render = RenderSpec(width=360, height=220)
+    return SceneSpec(name="paper_t_tool", arena=arena, arms=arms, tools=tools, target=target, render=render)
 
 
 def single_stick() -> SceneSpec:

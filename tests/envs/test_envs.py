@@ -32,7 +32,7 @@ def test_check_env_input_modes(inputs: str) -> None:
     else:
         assert obs["image"].shape == (84, 84, 3) and obs["image"].dtype == np.uint8
         assert ("proprio" in obs) == (inputs == "vision+proprio")
-    assert env.render().shape == (200, 360, 3)
+    assert env.render().shape == (env.spec_scene.render.height, env.spec_scene.render.width, 3)
 
 
 def test_make_accepts_backend_and_scene_kwargs(tmp_path) -> None:
