@@ -73,6 +73,7 @@ def evaluate_sequence(
     backend: str | None = None,
     camera: str = "schematic",
     frame_hook_factory: Any = None,
+    max_worker_steps: int | None = None,
 ) -> EvalResult:
     """Run `sequence` with `worker` (None: the scripted oracle) on `episodes` seeded layouts."""
     env = ManagerEnv(
@@ -81,7 +82,7 @@ def evaluate_sequence(
         inputs=config.inputs,
         camera=camera,
         worker=worker,
-        max_worker_steps=config.worker_max_steps,
+        max_worker_steps=max_worker_steps or config.worker_max_steps,
         max_macro_steps=max(1, len(sequence)),
     )
     index = {m: i for i, m in enumerate(env.macro_steps)}

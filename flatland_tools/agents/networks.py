@@ -65,15 +65,16 @@ def preprocess_image(image: torch.Tensor) -> torch.Tensor:
         float32 ``(B, F*C, H, W)`` (channels ordered frame-major: f0.R, f0.G, f0.B, f1.R, ...) or
         ``(B, C, H, W)``, divided by 255.
     """
-    x = image.float()
-    if x.dim() == 5:
-        b, f, h, w, c = x.shape
-        x = x.permute(0, 1, 4, 2, 3).reshape(b, f * c, h, w)
-    elif x.dim() == 4:
-        x = x.permute(0, 3, 1, 2)
+    # Reorder while still uint8 (4x less memory traffic) and hand the convolutions a contiguous
+    # channel-first tensor; converting first and permuting floats was the slowest part of a forward.
+    if image.dim() == 5:
+        b, f, h, w, c = image.shape
+        x = image.permute(0, 1, 4, 2, 3).reshape(b, f * c, h, w)
+    elif image.dim() == 4:
+        x = image.permute(0, 3, 1, 2)
     else:
         raise ValueError(f"expected image of shape (B, F, H, W, C) or (B, H, W, C), got {tuple(image.shape)}")
-    return x / 255.0
+    return x.contiguous().float().div_(255.0)
 
 
 def image_channels(image_shape: Sequence[int]) -> tuple[int, int, int]:
