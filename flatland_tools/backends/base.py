@@ -166,3 +166,32 @@ def initial_state(spec: SceneSpec, start: Layout | None) -> BackendState:
         joint_velocities=np.zeros(n_joints),
         commands=np.zeros(n_joints),
     )
+
+
+def validate_state(state: BackendState, n_bodies: int, n_joints: int) -> None:
+    """Raise ValueError unless `state`'s arrays have the shapes of a scene with these counts."""
+    if state.poses.shape != (n_bodies, 3) or state.velocities.shape != (n_bodies, 3):
+        raise ValueError(f"state has poses of shape {state.poses.shape}; this scene has {n_bodies} bodies")
+    for key in ("joint_angles", "joint_velocities", "commands"):
+        if np.shape(getattr(state, key)) != (n_joints,):
+            raise ValueError(f"state.{key} must have shape ({n_joints},)")
+
+
+def reseated_snapshot(
+    backend: Backend, commands: np.ndarray, weld_poses: dict[Pair, tuple[float, float, float]]
+) -> BackendState:
+    """Read `backend` into a `BackendState`, then re-seat it from that state (the rule every
+    backend's ``get_state`` follows: continuing now equals continuing after ``set_state``)."""
+    angles, velocities = backend.joint_states()
+    state = BackendState(
+        time=backend.time,
+        poses=backend.body_poses().copy(),
+        velocities=backend.body_velocities(),
+        joint_angles=angles,
+        joint_velocities=velocities,
+        commands=commands.copy(),
+        connections=backend.connections(),
+        weld_poses=dict(weld_poses),
+    )
+    backend.set_state(state)
+    return state

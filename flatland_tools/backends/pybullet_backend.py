@@ -49,7 +49,16 @@ from typing import Any
 import numpy as np
 import pybullet as p
 
-from flatland_tools.backends.base import BackendState, Pair, check_commands, initial_state, pair, relative_pose
+from flatland_tools.backends.base import (
+    BackendState,
+    Pair,
+    check_commands,
+    initial_state,
+    pair,
+    relative_pose,
+    reseated_snapshot,
+    validate_state,
+)
 from flatland_tools.spec import layout
 from flatland_tools.spec.scene import ArmSpec, Colour, SceneSpec
 
@@ -464,28 +473,11 @@ class PybulletBackend:
     # -- state ----------------------------------------------------------------------------------
 
     def get_state(self) -> BackendState:
-        angles, velocities = self.joint_states()
-        state = BackendState(
-            time=self._time,
-            poses=self.body_poses(),
-            velocities=self.body_velocities(),
-            joint_angles=angles,
-            joint_velocities=velocities,
-            commands=self._commands.copy(),
-            connections=self.connections(),
-            weld_poses=dict(self._weld_poses),
-        )
-        self.set_state(state)  # re-seat: the live world now continues exactly as a restored one
-        return state
+        return reseated_snapshot(self, self._commands, self._weld_poses)
 
     def set_state(self, state: BackendState) -> None:
         """Rebuild the world and seat it in `state` (link poses follow from the joint angles)."""
-        n = len(self._bodies_info)
-        if state.poses.shape != (n, 3) or state.velocities.shape != (n, 3):
-            raise ValueError(f"state has poses of shape {state.poses.shape}; this scene has {n} bodies")
-        for key in ("joint_angles", "joint_velocities", "commands"):
-            if np.shape(getattr(state, key)) != (self._n_joints,):
-                raise ValueError(f"state.{key} must have shape ({self._n_joints},)")
+        validate_state(state, len(self._bodies_info), self._n_joints)
         if self._closed:
             raise RuntimeError("this backend is closed")
         self._build()

@@ -21,7 +21,16 @@ import numpy as np
 import pymunk
 import pymunk.batch
 
-from flatland_tools.backends.base import BackendState, Pair, check_commands, initial_state, pair, relative_pose
+from flatland_tools.backends.base import (
+    BackendState,
+    Pair,
+    check_commands,
+    initial_state,
+    pair,
+    relative_pose,
+    reseated_snapshot,
+    validate_state,
+)
 from flatland_tools.spec import layout
 from flatland_tools.spec.scene import SceneSpec
 
@@ -186,24 +195,10 @@ class PymunkBackend:
     # -- state ----------------------------------------------------------------------------------
 
     def get_state(self) -> BackendState:
-        angles, velocities = self.joint_states()
-        state = BackendState(
-            time=self._time,
-            poses=self.body_poses(),
-            velocities=self.body_velocities(),
-            joint_angles=angles,
-            joint_velocities=velocities,
-            commands=self._commands.copy(),
-            connections=self.connections(),
-            weld_poses=dict(self._weld_poses),
-        )
-        self.set_state(state)  # re-seat: the live world now continues exactly as a restored one
-        return state
+        return reseated_snapshot(self, self._commands, self._weld_poses)
 
     def set_state(self, state: BackendState) -> None:
-        n = len(self._bodies_info)
-        if state.poses.shape != (n, 3) or state.velocities.shape != (n, 3):
-            raise ValueError(f"state has poses of shape {state.poses.shape}; this scene has {n} bodies")
+        validate_state(state, len(self._bodies_info), self._n_joints)
         self._build()
         for body, pose, vel in zip(self._bodies, state.poses, state.velocities, strict=True):
             body.position = (float(pose[0]), float(pose[1]))
