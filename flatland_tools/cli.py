@@ -34,6 +34,12 @@ def _train_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint-every", type=int, default=1, help="manager decisions between checkpoints")
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on 2 shared cores)")
     p.add_argument("--no-eval", action="store_true", help="skip the evaluation at the end")
+    p.add_argument(
+        "--baseline",
+        choices=("flat",),
+        default=None,
+        help="train the flat PPO baseline on the whole task instead, with the profile's env-step budget",
+    )
     return p
 
 
@@ -72,6 +78,9 @@ def train_main(argv: list[str] | None = None) -> None:
 
     torch.set_num_threads(max(1, args.threads))
     out: Path = args.out or Path("runs") / f"{args.profile}-{args.inputs.replace('+', '_')}-s{args.seed}"
+    if args.baseline == "flat":
+        _train_flat(args, out, runs)
+        return
     if args.resume:
         try:
             trainer = load_trainer(runs.load_checkpoint(out))
@@ -90,6 +99,20 @@ def train_main(argv: list[str] | None = None) -> None:
     _run_training(trainer, config, out, args, runs, trainer_state_dict)
     if not args.no_eval:
         _evaluate_and_report(trainer, out, runs)
+
+
+def _train_flat(args: argparse.Namespace, out: Path, runs: Any) -> None:
+    from flatland_tools.agents.flat import train_flat
+
+    if (out / "flat_summary.json").exists():
+        _fail(f"{out} already holds a flat baseline run; choose another --out")
+    config = _resolve_config(args)
+    out.mkdir(parents=True, exist_ok=True)
+    runs.write_json(out / runs.CONFIG, {**config.to_dict(), "baseline": "flat"})
+    result = train_flat(config)
+    runs.save_checkpoint(out, {"format": "flatland_tools.flat/1", "net": result.pop("net")})
+    runs.write_json(out / "flat_summary.json", result)
+    print(json.dumps(result, indent=2))
 
 
 def _run_training(trainer: Any, config: Any, out: Path, args: Any, runs: Any, state_dict: Any) -> None:

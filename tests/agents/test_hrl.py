@@ -90,3 +90,14 @@ def test_resume_rejects_corrupt_checkpoint(tmp_path: Path, capsys: pytest.Captur
         train_main(["--out", str(tmp_path), "--resume"])
     assert "corrupt" in capsys.readouterr().err
     assert (tmp_path / runs.CHECKPOINT).read_bytes() == b"not a checkpoint"
+
+
+def test_flat_baseline_uses_the_same_budget(tmp_path: Path) -> None:
+    out = tmp_path / "flat"
+    train_main(["--baseline", "flat", "--profile", "smoke", "--inputs", "state", "--iterations", "2", "--out", str(out)])
+    summary = json.loads((out / "flat_summary.json").read_text())
+    config = json.loads((out / runs.CONFIG).read_text())
+    assert summary["env_steps"] == config["iterations"] * config["worker_steps"]
+    assert 0.0 <= summary["eval_success"] <= 1.0
+    state = torch.load(out / runs.CHECKPOINT, weights_only=True)
+    assert state["format"] == "flatland_tools.flat/1"
