@@ -46,6 +46,7 @@ def test_eval_is_deterministic_and_leaves_the_run_alone(smoke_run: Path, tmp_pat
     assert "scripted oracle" in (tmp_path / "a" / "table1.md").read_text()
     assert "100.0%" in (tmp_path / "a" / "table1.md").read_text()  # the oracle row solves both
     assert (tmp_path / "a" / "fig4_rewards.png").is_file()
+    assert list((tmp_path / "a").glob("fig5_*_strip.png")) and list((tmp_path / "a").glob("episode_*.gif"))
     assert _digest(smoke_run) == before
 
 

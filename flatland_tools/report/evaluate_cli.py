@@ -95,9 +95,37 @@ def main(argv: list[str] | None = None) -> None:
         out / "tables.json", {k: {kk: vv for kk, vv in v.items() if kk != "per_episode"} for k, v in rows.items()}
     )
     reward_curves(curves, out / "fig4_rewards.png", "worker reward per sub-task")
+    first_dir, first_trainer = trainers[0]
+    first_row = rows[f"{first_dir.name} ({first_trainer.config.inputs})"]
+    _write_episode_media(first_trainer, first_row, args, out)
     print((out / "table1.md").read_text())
     print((out / "table2.md").read_text())
     print(f"wrote {out}")
+
+
+def _write_episode_media(trainer: Any, row: dict[str, Any], args: argparse.Namespace, out: Path) -> None:
+    """Film strip (Fig. 5) and GIF of the first successful and the first failed evaluation episode,
+    re-run with the same seed (the learned workers act greedily, so the episode repeats exactly)."""
+    from flatland_tools.agents.evaluate import LearnedWorker, evaluate_sequence
+    from flatland_tools.render import SchematicRenderer
+    from flatland_tools.report.media import film_strip, write_animation, write_png
+
+    renderer = SchematicRenderer(_scene(trainer))
+    for kind, wanted in (("success", True), ("failure", False)):
+        seeds = [e["seed"] for e in row["per_episode"] if e["success"] == wanted]
+        if not seeds:
+            continue
+        frames: list[np.ndarray] = []
+
+        def factory(env: Any, episode: int, frames: list[np.ndarray] = frames) -> Any:
+            frames.append(renderer.render(env.world.body_poses()))
+            return lambda: frames.append(renderer.render(env.world.body_poses()))
+
+        worker = LearnedWorker(trainer.workers, trainer.config.frame_stack)
+        sequence = trainer.greedy_sequence()
+        evaluate_sequence(trainer.config, sequence, worker, 1, seeds[0], args.backend, args.camera, factory)
+        write_png(film_strip(frames, count=8, columns=4), out / f"fig5_{kind}_strip.png")
+        write_animation(frames[::2], out / f"episode_{kind}.gif", fps=10)
 
 
 def _scene(trainer: Any) -> Any:
