@@ -86,6 +86,8 @@ class World:
         self._target_row = self.body_index["target"]
         self._compatible = set(self.compatible_pairs)
         self._blocked: set[Pair] = set()
+        self._status_key: tuple[Pair, ...] | None = None
+        self._status: tuple[int, ...] = ()
         self._refresh()
 
     # -- lifecycle ------------------------------------------------------------------------------
@@ -180,9 +182,11 @@ class World:
     def _refresh(self) -> None:
         self._poses = self.backend.body_poses()
         rows = self._poses[self._site_body_rows]
-        self._magnet_pos = rows[:, :2] + self._site_offsets[:, None] * np.column_stack(
-            [np.cos(rows[:, 2]), np.sin(rows[:, 2])]
-        )
+        offsets, angles = self._site_offsets, rows[:, 2]
+        magnets = np.empty((len(offsets), 2))
+        np.add(rows[:, 0], offsets * np.cos(angles), out=magnets[:, 0])
+        np.add(rows[:, 1], offsets * np.sin(angles), out=magnets[:, 1])
+        self._magnet_pos = magnets
         self._connections = self.backend.connections()
 
     @property
@@ -229,12 +233,18 @@ class World:
 
     def connection_status(self) -> np.ndarray:
         """1.0 for each welded compatible pair (order of `compatible_pairs`), shape (n_pairs,)."""
-        now = set(self._connections)
-        return np.array([1.0 if p in now else 0.0 for p in self.compatible_pairs], dtype=np.float32)
+        return np.array(self._status_bits(self._connections), dtype=np.float32)
+
+    def _status_bits(self, connections: tuple[Pair, ...]) -> tuple[int, ...]:
+        if connections != self._status_key:  # welds change rarely: recompute only then
+            now = set(connections)
+            self._status_key = connections
+            self._status = tuple(int(p in now) for p in self.compatible_pairs)
+        return self._status
 
     def abstract_state(self) -> tuple[int, ...]:
         """Connection status plus target-in-goal, as a hashable tuple of 0/1."""
-        return (*tuple(int(v) for v in self.connection_status()), int(self.target_in_goal()))
+        return (*self._status_bits(self._connections), int(self.target_in_goal()))
 
     def target_in_goal(self) -> bool:
         return bool(self._poses[self._target_row, 1] < self.spec.goal.y_max)

@@ -221,7 +221,8 @@ class PymunkBackend:
         pymunk.batch.get_space_bodies(self._space, self._batch_fields, self._batch)
         raw = np.frombuffer(self._batch.float_buf(), dtype=np.float64).reshape(-1, 6)
         n = len(self._bodies)
-        self._raw = np.vstack([raw[:n], np.zeros((1, 6))])
+        self._raw = np.zeros((n + 1, 6))
+        self._raw[:n] = raw[:n]
 
     # -- control --------------------------------------------------------------------------------
 
