@@ -61,7 +61,9 @@ class HRLConfig:
     novelty_mode: str = "first_visit"
     """``first_visit`` (the paper's "new state" reward) or ``inverse_sqrt`` (1/sqrt(visits))."""
     goal_reward: float = 10.0
-    progress_scale: float = 1.0
+    progress_scale: float = 2.0
+    """Manager bonus per unit rise of a worker's competence at a node (learning progress); competence
+    is the mean over the k runs of 1 for a success, else the fraction of the distance closed."""
     decision_cost: float = 0.1
     """Manager reward paid for every decision: repeated failures and loops look worse than
     untried macro-steps (whose Q-values start near 0), so the manager keeps exploring."""
@@ -199,15 +201,17 @@ def act_greedy(policy: torch.nn.Module, obs: dict[str, np.ndarray]) -> np.ndarra
 
 def run_worker(
     config: HRLConfig, worker: Worker | None, macro: MacroStep, pool: list[WorldState] | None, seed: int
-) -> list[tuple[bool, int, WorldState, Node]]:
+) -> list[tuple[bool, int, WorldState, Node, float]]:
     """Run the worker greedily k times (release macro-steps need no worker).
 
-    Returns (success, steps, end state, end abstract state) per run.
+    Returns (success, steps, end state, end abstract state, closeness) per run, where closeness is
+    1 on success, else the fraction of the macro-step's starting distance the worker closed.
     """
     env = make_subtask_env(config, macro, pool)
     results = []
     for i in range(config.k_start_states):
         obs, info = env.reset(seed=seed + i)
+        start_distance = info["distance"]
         done, steps = False, 0
         while not done:
             action = (
@@ -217,7 +221,10 @@ def run_worker(
             steps += 1
             done = terminated or truncated
         world: World = env.unwrapped.world
-        results.append((bool(info["is_success"]), steps, world.get_state(), world.abstract_state()))
+        success = bool(info["is_success"])
+        closed = 1.0 - info["distance"] / start_distance if start_distance > 0 else 0.0
+        closeness = 1.0 if success else float(np.clip(closed, 0.0, 1.0))
+        results.append((success, steps, world.get_state(), world.abstract_state(), closeness))
     env.close()
     return results
 
@@ -243,6 +250,7 @@ class HRLTrainer:
         self.pools: dict[Node, list[WorldState]] = {}
         self.edges: dict[tuple[Node, int], tuple[Node, float, float]] = {}
         """(node, macro index) -> (next node, success rate, mean steps) of the latest attempt."""
+        self.competence: dict[tuple[Node, int], float] = {}
         self.node = self.root
         self.depth = 0
         self.iteration = 0
@@ -291,15 +299,18 @@ class HRLTrainer:
         next_node = self.node
         if rate >= cfg.success_threshold:
             ends: dict[Node, list[WorldState]] = {}
-            for _, _, state, node in successes:
+            for _, _, state, node, _ in successes:
                 ends.setdefault(node, []).append(state)
             next_node = max(ends, key=lambda n: len(ends[n]))
             if next_node != self.node:
                 self.pools[next_node] = ends[next_node]
         goal = bool(next_node[-1])
         moved = next_node != self.node  # staying put (a failed macro-step) earns no novelty
-        previous = self.edges.get((self.node, action))
-        progress = max(0.0, rate - previous[1]) if previous is not None else 0.0
+        # learning progress: how much closer (on average) the worker now gets than last time here
+        competence = float(np.mean([r[4] for r in runs]))
+        previous = self.competence.get((self.node, action))
+        progress = max(0.0, competence - previous) if previous is not None else 0.0
+        self.competence[(self.node, action)] = competence
         reward = (self.novelty(next_node) if moved else 0.0) + (cfg.goal_reward if goal else 0.0)
         reward += cfg.progress_scale * progress if macro.kind != RELEASE else 0.0
         reward -= cfg.decision_cost
@@ -431,6 +442,7 @@ def trainer_state_dict(trainer: HRLTrainer) -> dict[str, Any]:
             for label, w in trainer.workers.items()
         },
         "pools": [[list(node), [world_state_to_dict(s) for s in states]] for node, states in trainer.pools.items()],
+        "competence": [[list(node), action, c] for (node, action), c in trainer.competence.items()],
         "edges": [
             [list(node), action, list(nxt), rate, steps] for (node, action), (nxt, rate, steps) in trainer.edges.items()
         ],
@@ -463,6 +475,7 @@ def load_trainer(state: dict[str, Any]) -> HRLTrainer:
         (tuple(node), int(action)): (tuple(nxt), float(rate), float(steps))
         for node, action, nxt, rate, steps in state["edges"]
     }
+    trainer.competence = {(tuple(n), int(a)): float(c) for n, a, c in state["competence"]}
     trainer.rng.bit_generator.state = state["rng"]
     torch.set_rng_state(state["torch_rng"])
     return trainer
