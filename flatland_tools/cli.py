@@ -59,7 +59,15 @@ def _resolve_config(args: argparse.Namespace) -> Any:
             overrides = json.loads(args.config.read_text())
         except json.JSONDecodeError as exc:
             _fail(f"--config {args.config} is not valid JSON: {exc}")
-    overrides.update({"backend": args.backend, "inputs": args.inputs, "seed": args.seed, "scene": args.scene})
+    overrides.update(
+        {
+            "backend": args.backend,
+            "inputs": args.inputs,
+            "seed": args.seed,
+            "scene": args.scene,
+            "torch_threads": args.threads,
+        }
+    )
     if args.iterations is not None:
         overrides["iterations"] = args.iterations
     try:
@@ -87,6 +95,7 @@ def train_main(argv: list[str] | None = None) -> None:
         except (runs.RunDirError, ValueError) as exc:
             _fail(f"cannot resume: {exc}")
         config = trainer.config
+        config.torch_threads = args.threads
         if args.iterations is not None:
             config.iterations = args.iterations
     else:

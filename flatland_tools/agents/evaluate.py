@@ -15,7 +15,26 @@ import numpy as np
 
 from flatland_tools.agents.hrl import HRLConfig, Worker, act_greedy
 from flatland_tools.envs import ManagerEnv, WorkerPolicy
-from flatland_tools.world import MacroStep, World
+from flatland_tools.world import RELEASE, MacroStep, World
+
+
+def subtask_groups(sequence: list[MacroStep]) -> list[list[int]]:
+    """Indices of `sequence` grouped into sub-tasks: a release joins the macro-step after it (the
+    paper's sub-task 4, "drag the target", starts by letting go of a tool), or the one before it
+    when it comes last."""
+    groups: list[list[int]] = []
+    pending: list[int] = []
+    for i, macro in enumerate(sequence):
+        pending.append(i)
+        if macro.kind != RELEASE:
+            groups.append(pending)
+            pending = []
+    if pending:
+        if groups:
+            groups[-1].extend(pending)
+        else:
+            groups.append(pending)
+    return groups
 
 
 class LearnedWorker:
@@ -53,7 +72,7 @@ class EvalResult:
     episodes: int
     overall_success: float
     subtask_success: list[float] = field(default_factory=list)
-    """Per macro-step: successes / episodes that reached it (NaN if none reached it)."""
+    """Per sub-task (see `subtask_groups`): successes / episodes that reached it (NaN if none did)."""
     subtask_steps_mean: list[float] = field(default_factory=list)
     subtask_steps_std: list[float] = field(default_factory=list)
     overall_steps_mean: float = float("nan")
@@ -86,28 +105,41 @@ def evaluate_sequence(
         max_macro_steps=max(1, len(sequence)),
     )
     index = {m: i for i, m in enumerate(env.macro_steps)}
-    reached = np.zeros(len(sequence))
-    succeeded = np.zeros(len(sequence))
-    steps: list[list[int]] = [[] for _ in sequence]
+    groups = subtask_groups(sequence)
+    reached = np.zeros(len(groups))
+    succeeded = np.zeros(len(groups))
+    steps: list[list[int]] = [[] for _ in groups]
     totals, per_episode, wins = [], [], 0
     for ep in range(episodes):
         env.reset(seed=seed + ep)
         if frame_hook_factory is not None:
             env.frame_hook = frame_hook_factory(env, ep)
-        record, total, success = [], 0, False
-        for i, macro in enumerate(sequence):
-            reached[i] += 1
-            _, _, terminated, _, info = env.step(index[macro])
-            total += info["primitive_steps"]
-            record.append(
-                {"macro_step": macro.label, "success": info["macro_success"], "steps": info["primitive_steps"]}
-            )
-            if not info["macro_success"]:
+        record, total, success, failed = [], 0, False, False
+        for g, members in enumerate(groups):
+            reached[g] += 1
+            taken = 0
+            for i in members:
+                _, _, terminated, _, info = env.step(index[sequence[i]])
+                taken += info["primitive_steps"]
+                record.append(
+                    {
+                        "macro_step": sequence[i].label,
+                        "success": info["macro_success"],
+                        "steps": info["primitive_steps"],
+                    }
+                )
+                if not info["macro_success"]:
+                    failed = True
+                    break
+                if terminated:
+                    success = True
+                    break
+            total += taken
+            if failed:
                 break
-            succeeded[i] += 1
-            steps[i].append(info["primitive_steps"])
-            if terminated:
-                success = True
+            succeeded[g] += 1
+            steps[g].append(taken)
+            if success:
                 break
         success = success or env.world.target_in_goal()
         wins += success
@@ -115,10 +147,9 @@ def evaluate_sequence(
             totals.append(total)
         per_episode.append({"seed": seed + ep, "success": success, "steps": total, "macro_steps": record})
     env.close()
-    with np.errstate(invalid="ignore", divide="ignore"):
-        rates = np.where(reached > 0, succeeded / np.maximum(reached, 1), np.nan)
+    rates = np.where(reached > 0, succeeded / np.maximum(reached, 1), np.nan)
     return EvalResult(
-        sequence=[m.label for m in sequence],
+        sequence=[" + ".join(sequence[i].label for i in members) for members in groups],
         episodes=episodes,
         overall_success=wins / max(episodes, 1),
         subtask_success=[float(r) for r in rates],

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from flatland_tools.agents.hrl import HRLConfig, _StateKey
+from flatland_tools.agents.hrl import HRLConfig, StateKeyPolicy
 from flatland_tools.agents.networks import MLPActorCritic, WorkerNet
 from flatland_tools.agents.ppo import PPOConfig, evaluate_policy, make_vec_env, train_ppo
 from flatland_tools.envs import FrameStackImage, ToolEnv
@@ -29,7 +29,7 @@ def train_flat(config: HRLConfig, total_steps: int | None = None, eval_episodes:
     probe = make_tool_env(config)
     if config.inputs == "state":
         net: torch.nn.Module = MLPActorCritic(probe.observation_space["state"].shape[0], probe.action_space.shape[0])
-        policy: torch.nn.Module = _StateKey(net)
+        policy: torch.nn.Module = StateKeyPolicy(net)
     else:
         net = policy = WorkerNet.from_spaces(probe.observation_space, probe.action_space)
     envs = make_vec_env(lambda: make_tool_env(config), config.ppo.num_envs)

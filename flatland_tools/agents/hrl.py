@@ -67,12 +67,13 @@ class HRLConfig:
     decision_cost: float = 0.1
     """Manager reward paid for every decision: repeated failures and loops look worse than
     untried macro-steps (whose Q-values start near 0), so the manager keeps exploring."""
-    """Manager bonus per unit rise of a worker's success rate at a node (learning progress)."""
     restart_from_known: float = 0.5
     """Probability that a manager episode starts at a discovered node (from its saved start states)
     instead of the initial one, picked with weight 1/sqrt(visits) (Go-Explore style)."""
     frame_stack: int = 4
     eval_episodes: int = 100
+    torch_threads: int = 1
+    """torch threads while training (one is much faster than two on a shared 2-core machine)."""
     ppo: PPOConfig = field(default_factory=lambda: PPOConfig(anneal_lr=False, ent_coef=0.0))
     ddqn: DDQNConfig = field(default_factory=lambda: DDQNConfig(gamma=0.999, eps_decay_steps=150))
 
@@ -161,8 +162,8 @@ def make_worker_net(config: HRLConfig, env: Any) -> torch.nn.Module:
     return WorkerNet.from_spaces(env.observation_space, env.action_space)
 
 
-class _StateKey(torch.nn.Module):
-    """Adapts an MLP actor-critic to Dict({"state": ...}) observations."""
+class StateKeyPolicy(torch.nn.Module):
+    """Adapts an MLP actor-critic to the ``Dict({"state": ...})`` observations of ``inputs="state"``."""
 
     def __init__(self, net: MLPActorCritic) -> None:
         super().__init__()
@@ -188,7 +189,7 @@ class Worker:
     success: list[float] = field(default_factory=list)
 
     def policy(self) -> torch.nn.Module:
-        return _StateKey(self.net) if isinstance(self.net, MLPActorCritic) else self.net
+        return StateKeyPolicy(self.net) if isinstance(self.net, MLPActorCritic) else self.net
 
 
 def act_greedy(policy: torch.nn.Module, obs: dict[str, np.ndarray]) -> np.ndarray:
@@ -237,6 +238,7 @@ class HRLTrainer:
 
     def __init__(self, config: HRLConfig) -> None:
         self.config = config
+        torch.set_num_threads(max(1, config.torch_threads))
         torch.manual_seed(config.seed)
         probe = World(_resolve(config.scene), config.backend)
         self.macro_steps = probe.macro_steps
@@ -475,7 +477,7 @@ def load_trainer(state: dict[str, Any]) -> HRLTrainer:
         (tuple(node), int(action)): (tuple(nxt), float(rate), float(steps))
         for node, action, nxt, rate, steps in state["edges"]
     }
-    trainer.competence = {(tuple(n), int(a)): float(c) for n, a, c in state["competence"]}
+    trainer.competence = {(tuple(n), int(a)): float(c) for n, a, c in state.get("competence", [])}
     trainer.rng.bit_generator.state = state["rng"]
     torch.set_rng_state(state["torch_rng"])
     return trainer

@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> None:
     from flatland_tools.agents.hrl import load_trainer
     from flatland_tools.oracle import t_tool_plan
     from flatland_tools.report.plots import reward_curves
-    from flatland_tools.report.tables import table1, table2
+    from flatland_tools.report.tables import sequences, table1, table2
 
     if args.episodes < 1:
         _fail("--episodes must be at least 1")
@@ -89,8 +89,9 @@ def main(argv: list[str] | None = None) -> None:
         ).to_dict()
     mode = inputs.pop() if len(inputs) == 1 else None
     out: Path = args.out
-    runs.atomic_write_bytes(out / "table1.md", table1(rows, mode).encode())
-    runs.atomic_write_bytes(out / "table2.md", table2(rows, mode).encode())
+    listing = "\n" + sequences(rows)
+    runs.atomic_write_bytes(out / "table1.md", (table1(rows, mode) + listing).encode())
+    runs.atomic_write_bytes(out / "table2.md", (table2(rows, mode) + listing).encode())
     runs.write_json(
         out / "tables.json", {k: {kk: vv for kk, vv in v.items() if kk != "per_episode"} for k, v in rows.items()}
     )

@@ -37,10 +37,9 @@ def table1(rows: dict[str, dict[str, Any]], inputs: str | None) -> str:
     for i in range(depth):
         cells = [_pct(r["subtask_success"][i]) if i < len(r["subtask_success"]) else "—" for r in rows.values()]
         paper = PAPER_TABLE1[inputs][i] if inputs in PAPER_TABLE1 and i < 4 else None
-        label = " / ".join(sorted({r["sequence"][i] for r in rows.values() if i < len(r["sequence"])}))
         tail = f" | {paper}% |" if inputs in PAPER_TABLE1 else " |"
         lines.append(
-            f"| {i + 1}. {label} | "
+            f"| {i + 1} | "
             + " | ".join(cells)
             + (tail if paper is not None else " | — |" if inputs in PAPER_TABLE1 else " |")
         )
@@ -67,4 +66,13 @@ def table2(rows: dict[str, dict[str, Any]], inputs: str | None) -> str:
     overall = [_steps(r["overall_steps_mean"], r["overall_steps_std"]) for r in rows.values()]
     tail = f" | {_steps(*PAPER_TABLE2['overall'][inputs])} |" if has_paper else " |"
     lines.append("| **overall** | " + " | ".join(overall) + tail)
+    return "\n".join(lines) + "\n"
+
+
+def sequences(rows: dict[str, dict[str, Any]]) -> str:
+    """Markdown list of each agent's sub-tasks (the macro-steps behind the numbered table rows)."""
+    lines = []
+    for name, row in rows.items():
+        steps = "; ".join(f"{i + 1}. {label}" for i, label in enumerate(row["sequence"]))
+        lines.append(f"- **{name}**: {steps}")
     return "\n".join(lines) + "\n"

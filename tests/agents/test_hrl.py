@@ -13,7 +13,7 @@ import torch
 from flatland_tools import runs
 from flatland_tools.agents.hrl import (
     HRLTrainer,
-    _StateKey,
+    StateKeyPolicy,
     load_trainer,
     make_subtask_env,
     make_worker_net,
@@ -31,7 +31,7 @@ def test_worker_learns_to_reach_the_crossbar() -> None:
     cfg = profile_config("smoke", inputs="state", worker_max_steps=100)
     probe = make_subtask_env(cfg, "right.hand -> crossbar.1", None)
     macro = probe.unwrapped.macro_step
-    policy = _StateKey(make_worker_net(cfg, probe))
+    policy = StateKeyPolicy(make_worker_net(cfg, probe))
 
     def success() -> float:
         return float(np.mean(evaluate_policy(probe, policy, episodes=10, seed=100)["success"]))
@@ -94,7 +94,9 @@ def test_resume_rejects_corrupt_checkpoint(tmp_path: Path, capsys: pytest.Captur
 
 def test_flat_baseline_uses_the_same_budget(tmp_path: Path) -> None:
     out = tmp_path / "flat"
-    train_main(["--baseline", "flat", "--profile", "smoke", "--inputs", "state", "--iterations", "2", "--out", str(out)])
+    train_main(
+        ["--baseline", "flat", "--profile", "smoke", "--inputs", "state", "--iterations", "2", "--out", str(out)]
+    )
     summary = json.loads((out / "flat_summary.json").read_text())
     config = json.loads((out / runs.CONFIG).read_text())
     assert summary["env_steps"] == config["iterations"] * config["worker_steps"]
