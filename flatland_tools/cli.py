@@ -82,7 +82,8 @@ def train_main(argv: list[str] | None = None) -> None:
     import torch
 
     from flatland_tools import runs
-    from flatland_tools.agents.hrl import HRLTrainer, load_trainer, trainer_state_dict
+    from flatland_tools.agents.checkpoint import load_trainer, trainer_state_dict
+    from flatland_tools.agents.hrl import HRLTrainer
 
     torch.set_num_threads(max(1, args.threads))
     out: Path = args.out or Path("runs") / f"{args.profile}-{args.inputs.replace('+', '_')}-s{args.seed}"

@@ -48,8 +48,8 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> None:
     args = _parser().parse_args(argv)
+    from flatland_tools.agents.checkpoint import load_trainer
     from flatland_tools.agents.evaluate import LearnedWorker, evaluate_sequence
-    from flatland_tools.agents.hrl import load_trainer
     from flatland_tools.oracle import t_tool_plan
     from flatland_tools.report.plots import reward_curves
     from flatland_tools.report.tables import sequences, table1, table2

@@ -11,14 +11,13 @@ import pytest
 import torch
 
 from flatland_tools import runs
+from flatland_tools.agents.checkpoint import load_trainer, trainer_state_dict
 from flatland_tools.agents.hrl import (
     HRLTrainer,
     StateKeyPolicy,
-    load_trainer,
     make_subtask_env,
     make_worker_net,
     profile_config,
-    trainer_state_dict,
 )
 from flatland_tools.agents.ppo import PPOConfig, evaluate_policy, make_vec_env, train_ppo
 from flatland_tools.cli import train_main
