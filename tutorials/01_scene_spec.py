@@ -37,25 +37,14 @@ import os
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # pygame draws offscreen, no window needed
 
 import dataclasses
-from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
 
-BUDGET = os.environ.get("FLATLAND_TUTORIAL_BUDGET", "full")
-SMALL = BUDGET == "small"
-OUT = Path(os.environ.get("FLATLAND_TUTORIAL_OUT", Path("tutorials") / "_out")) / "01_scene_spec"
-OUT.mkdir(parents=True, exist_ok=True)
+from flatland_tools.report.notebook import show, tutorial_setup
 
+SMALL, OUT = tutorial_setup("01_scene_spec")
 
-def show(fig, name):
-    """Save the figure as a PNG in OUT and show it inline (a no-op when headless)."""
-    fig.savefig(OUT / name, dpi=100, bbox_inches="tight")
-    plt.show()
-    plt.close(fig)
-
-
-print("budget:", BUDGET, "| pictures in", OUT)
 
 # %% [markdown]
 # ## The paper's scene
@@ -146,7 +135,7 @@ for ax, (name, image) in zip(axes, images.items(), strict=True):
     ax.imshow(image)
     ax.set_title(name)
     ax.axis("off")
-show(fig, "scenes.png")
+show(fig, OUT / "scenes.png")
 
 # %% [markdown]
 # ## What the magnets do
@@ -207,7 +196,7 @@ for ax, (title, image) in zip(axes, frames, strict=True):
     ax.imshow(image)
     ax.set_title(title)
     ax.axis("off")
-show(fig, "magnet_weld_and_release.png")
+show(fig, OUT / "magnet_weld_and_release.png")
 
 # %% [markdown]
 # ## Summary

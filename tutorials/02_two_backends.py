@@ -33,27 +33,16 @@ import os
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 import time
-from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
 
-BUDGET = os.environ.get("FLATLAND_TUTORIAL_BUDGET", "full")
-SMALL = BUDGET == "small"
-OUT = Path(os.environ.get("FLATLAND_TUTORIAL_OUT", Path("tutorials") / "_out")) / "02_two_backends"
-OUT.mkdir(parents=True, exist_ok=True)
+from flatland_tools.report.notebook import show, tutorial_setup
+
+SMALL, OUT = tutorial_setup("02_two_backends")
 N_LAYOUTS = 2 if SMALL else 10  # oracle episodes per backend
 N_SNAPSHOTS = 3 if SMALL else 20  # snapshot/restore checks per backend
 
-
-def show(fig, name):
-    """Save the figure as a PNG in OUT and show it inline (a no-op when headless)."""
-    fig.savefig(OUT / name, dpi=100, bbox_inches="tight")
-    plt.show()
-    plt.close(fig)
-
-
-print("budget:", BUDGET, "| pictures in", OUT)
 
 # %% [markdown]
 # ## The same scene on both engines
@@ -81,7 +70,7 @@ for ax, (title, image) in zip(axes, panels, strict=True):
     ax.imshow(image)
     ax.set_title(title)
     ax.axis("off")
-show(fig, "two_backends.png")
+show(fig, OUT / "two_backends.png")
 
 gap = np.abs(worlds["pymunk"].body_poses() - worlds["pybullet"].body_poses()).max()
 print(f"largest pose difference at reset: {gap:.2e} (m or rad)")
@@ -125,7 +114,7 @@ for ax, (name, world) in zip(axes, worlds.items(), strict=True):
     ax.imshow(renderer.render(world.body_poses()))
     ax.set_title(f"{name}: {'solved' if results[name][-1].success else 'failed'}, {sum(results[name][-1].steps)} steps")
     ax.axis("off")
-show(fig, "oracle_end_states.png")
+show(fig, OUT / "oracle_end_states.png")
 
 fig, ax = plt.subplots(figsize=(7, 3.5))
 names = [n for n, _ in groups]
@@ -137,7 +126,7 @@ for k, (name, rows) in enumerate(results.items()):
 ax.set_xticks(range(len(names)), names)
 ax.set_ylabel("control steps (mean over solved layouts)")
 ax.legend()
-show(fig, "oracle_steps.png")
+show(fig, OUT / "oracle_steps.png")
 
 # %% [markdown]
 # ## Snapshot and restore

@@ -32,31 +32,19 @@ import os
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
-from pathlib import Path
 
 import gymnasium as gym
 import matplotlib.pyplot as plt
 import numpy as np
 
 import flatland_tools.envs  # noqa: F401  (registers the environment ids)
+from flatland_tools.report.notebook import show, tutorial_setup
 
-BUDGET = os.environ.get("FLATLAND_TUTORIAL_BUDGET", "full")
-SMALL = BUDGET == "small"
-OUT = Path(os.environ.get("FLATLAND_TUTORIAL_OUT", Path("tutorials") / "_out")) / "03_environments"
-OUT.mkdir(parents=True, exist_ok=True)
+SMALL, OUT = tutorial_setup("03_environments")
 RANDOM_EPISODES = 2 if SMALL else 10
 RANDOM_STEPS = 300 if SMALL else 4000  # ToolEnv's own limit is 4000 control steps (400 s)
 ORACLE_EPISODES = 2 if SMALL else 10
 
-
-def show(fig, name):
-    """Save the figure as a PNG in OUT and show it inline (a no-op when headless)."""
-    fig.savefig(OUT / name, dpi=100, bbox_inches="tight")
-    plt.show()
-    plt.close(fig)
-
-
-print("budget:", BUDGET, "| pictures in", OUT)
 
 # %% [markdown]
 # ## ToolEnv: primitive control
@@ -95,7 +83,7 @@ axes[1].imshow(env.render())
 axes[1].set_title("env.render() (360 x 220)")
 for ax in axes:
     ax.axis("off")
-show(fig, "observation.png")
+show(fig, OUT / "observation.png")
 
 # %% [markdown]
 # ## Macro-steps from salient objects
@@ -184,7 +172,7 @@ axes[1].imshow(oracle_frame)
 axes[1].set_title("oracle via ManagerEnv: done")
 for ax in axes:
     ax.axis("off")
-show(fig, "random_vs_oracle.png")
+show(fig, OUT / "random_vs_oracle.png")
 
 # %% [markdown]
 # ## Summary

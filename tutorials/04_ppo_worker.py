@@ -37,7 +37,6 @@ import os
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 import time
-from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -46,11 +45,9 @@ import torch
 from flatland_tools.agents.networks import MLPActorCritic, WorkerNet
 from flatland_tools.agents.ppo import PPOConfig, evaluate_policy, make_vec_env, train_ppo
 from flatland_tools.envs import FrameStackImage, SubtaskEnv
+from flatland_tools.report.notebook import show, tutorial_setup
 
-BUDGET = os.environ.get("FLATLAND_TUTORIAL_BUDGET", "full")
-SMALL = BUDGET == "small"
-OUT = Path(os.environ.get("FLATLAND_TUTORIAL_OUT", Path("tutorials") / "_out")) / "04_ppo_worker"
-OUT.mkdir(parents=True, exist_ok=True)
+SMALL, OUT = tutorial_setup("04_ppo_worker")
 PIXEL_STEPS = 1_024 if SMALL else 16_384  # per pixel worker (the paper's profile uses 32,768 per decision)
 STATE_STEPS = 12_288 if SMALL else 24_576
 EVAL_EPISODES = 5 if SMALL else 20
@@ -59,15 +56,6 @@ MAX_STEPS = 100  # 10 s of control per attempt
 torch.set_num_threads(1)  # fastest on a small shared CPU
 torch.manual_seed(0)
 
-
-def show(fig, name):
-    """Save the figure as a PNG in OUT and show it inline (a no-op when headless)."""
-    fig.savefig(OUT / name, dpi=100, bbox_inches="tight")
-    plt.show()
-    plt.close(fig)
-
-
-print("budget:", BUDGET, "| pictures in", OUT)
 
 # %% [markdown]
 # ## The worker's environment
@@ -92,7 +80,7 @@ for i, ax in enumerate(axes):
     ax.imshow(obs["image"][i])
     ax.set_title(f"frame t-{3 - i}")
     ax.axis("off")
-show(fig, "stacked_frames.png")
+show(fig, OUT / "stacked_frames.png")
 probe.close()
 
 # %% [markdown]
@@ -180,7 +168,7 @@ ax.set_ylabel("training success rate")
 ax.set_ylim(-0.05, 1.05)
 ax.set_title(f"worker for '{MACRO}'")
 ax.legend()
-show(fig, "success_curves.png")
+show(fig, OUT / "success_curves.png")
 
 # %% [markdown]
 # ## Greedy evaluation

@@ -34,7 +34,6 @@ import os
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
-from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -43,25 +42,14 @@ import torch
 from flatland_tools.agents.curiosity import NoveltyBonus
 from flatland_tools.agents.hrl import HRLTrainer, profile_config, run_worker
 from flatland_tools.render import SchematicRenderer
+from flatland_tools.report.notebook import show, tutorial_setup
 from flatland_tools.spec import resolve_scene
 from flatland_tools.world import World, resolve_macro_step
 
-BUDGET = os.environ.get("FLATLAND_TUTORIAL_BUDGET", "full")
-SMALL = BUDGET == "small"
-OUT = Path(os.environ.get("FLATLAND_TUTORIAL_OUT", Path("tutorials") / "_out")) / "05_manager_curiosity"
-OUT.mkdir(parents=True, exist_ok=True)
+SMALL, OUT = tutorial_setup("05_manager_curiosity")
 ITERATIONS = 20 if SMALL else 120  # manager decisions in the loop below
 torch.set_num_threads(1)  # many threads on a small shared CPU slow PPO down a lot
 
-
-def show(fig, name):
-    """Save the figure as a PNG in OUT and show it inline (a no-op when headless)."""
-    fig.savefig(OUT / name, dpi=100, bbox_inches="tight")
-    plt.show()
-    plt.close(fig)
-
-
-print("budget:", BUDGET, "| pictures in", OUT)
 
 # %% [markdown]
 # ## Novelty, on its own
@@ -138,7 +126,7 @@ if good:
         ax.imshow(renderer.render(world.body_poses()))
         ax.axis("off")
     fig.suptitle(f"start states of {describe(results[0][3])}")
-    show(fig, "start_states_by_hand.png")
+    show(fig, OUT / "start_states_by_hand.png")
 
 # %% [markdown]
 # ## The loop: the manager explores
@@ -167,7 +155,7 @@ axes[0].set_ylabel("distinct abstract states seen")
 axes[1].plot(its, [m["epsilon"] for m in history])
 axes[1].set_xlabel("manager decision")
 axes[1].set_ylabel("epsilon (exploration)")
-show(fig, "discovery.png")
+show(fig, OUT / "discovery.png")
 
 # %% [markdown]
 # ## What the trainer discovered

@@ -37,31 +37,21 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 import csv
 import json
 import shutil
-from pathlib import Path
 
 import matplotlib.pyplot as plt
 
 from flatland_tools.cli import eval_main, play_main, train_main
 from flatland_tools.report.media import film_strip  # noqa: F401  (what flatland-play uses for the strip)
+from flatland_tools.report.notebook import show, tutorial_setup
 
-BUDGET = os.environ.get("FLATLAND_TUTORIAL_BUDGET", "full")
-SMALL = BUDGET == "small"
-OUT = Path(os.environ.get("FLATLAND_TUTORIAL_OUT", Path("tutorials") / "_out")) / "06_hierarchy"
-OUT.mkdir(parents=True, exist_ok=True)
+SMALL, OUT = tutorial_setup("06_hierarchy")
 PROFILE = "smoke" if SMALL else "quick"
 EPISODES = 3 if SMALL else 50
 RUN = OUT / f"run-{PROFILE}"
 shutil.rmtree(RUN, ignore_errors=True)  # train_main refuses to overwrite a run without --resume
 
 
-def show(fig, name):
-    """Save the figure as a PNG in OUT and show it inline (a no-op when headless)."""
-    fig.savefig(OUT / name, dpi=100, bbox_inches="tight")
-    plt.show()
-    plt.close(fig)
-
-
-print("budget:", BUDGET, "| profile:", PROFILE, "| outputs in", OUT)
+print("profile:", PROFILE)
 
 # %% [markdown]
 # ## Train
@@ -128,7 +118,7 @@ print("overall success on PyBullet:", {k: v["overall_success"] for k, v in table
 fig, ax = plt.subplots(figsize=(7, 4))
 ax.imshow(plt.imread(EVAL["pymunk"] / "fig4_rewards.png"))
 ax.axis("off")
-show(fig, "fig4_rewards_view.png")
+show(fig, OUT / "fig4_rewards_view.png")
 
 # %% [markdown]
 # ## The film strip: what a solved episode looks like
@@ -144,7 +134,7 @@ fig, ax = plt.subplots(figsize=(12, 5))
 ax.imshow(plt.imread(PLAY / "film_strip.png"))
 ax.set_title(f"oracle T plan, seed 0: success={report['success']}, {report['total_steps']} control steps")
 ax.axis("off")
-show(fig, "film_strip_view.png")
+show(fig, OUT / "film_strip_view.png")
 
 # %% [markdown]
 # ## Summary

@@ -27,7 +27,6 @@ import os
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 import dataclasses
-from pathlib import Path
 
 import gymnasium as gym
 import matplotlib.pyplot as plt
@@ -40,27 +39,16 @@ from flatland_tools.agents.networks import MLPActorCritic
 from flatland_tools.agents.ppo import PPOConfig, evaluate_policy, make_vec_env, train_ppo
 from flatland_tools.envs import SubtaskEnv
 from flatland_tools.render import SchematicRenderer
+from flatland_tools.report.notebook import show, tutorial_setup
 from flatland_tools.spec import load, save, single_stick
 from flatland_tools.world import World
 
-BUDGET = os.environ.get("FLATLAND_TUTORIAL_BUDGET", "full")
-SMALL = BUDGET == "small"
-OUT = Path(os.environ.get("FLATLAND_TUTORIAL_OUT", Path("tutorials") / "_out")) / "07_your_own_task"
-OUT.mkdir(parents=True, exist_ok=True)
+SMALL, OUT = tutorial_setup("07_your_own_task")
 STEPS = 12_288 if SMALL else 40_960
 EVAL_EPISODES = 5 if SMALL else 20
 torch.set_num_threads(1)
 torch.manual_seed(0)
 
-
-def show(fig, name):
-    """Save the figure as a PNG in OUT and show it inline (a no-op when headless)."""
-    fig.savefig(OUT / name, dpi=100, bbox_inches="tight")
-    plt.show()
-    plt.close(fig)
-
-
-print("budget:", BUDGET, "| outputs in", OUT)
 
 # %% [markdown]
 # ## Write a scene file
@@ -104,7 +92,7 @@ for ax, (title, image) in zip(axes, frames.items(), strict=True):
     ax.imshow(image)
     ax.set_title(title)
     ax.axis("off")
-show(fig, "your_scene.png")
+show(fig, OUT / "your_scene.png")
 
 # %% [markdown]
 # ## Train a worker on it, with the same code
@@ -141,7 +129,7 @@ ax.set_xlabel("environment steps")
 ax.set_ylabel("training success rate per rollout")
 ax.set_ylim(-0.05, 1.05)
 ax.set_title(f"{mine.name}: {MACRO}")
-show(fig, "worker_on_your_scene.png")
+show(fig, OUT / "worker_on_your_scene.png")
 
 # %% [markdown]
 # ## One greedy attempt, as a film strip
@@ -165,7 +153,7 @@ fig, ax = plt.subplots(figsize=(10, 3))
 ax.imshow(film_strip(shots, count=4, columns=4))
 ax.set_title(f"success={info['is_success']} after {info['steps']} steps")
 ax.axis("off")
-show(fig, "greedy_attempt.png")
+show(fig, OUT / "greedy_attempt.png")
 
 # %% [markdown]
 # ## Going further

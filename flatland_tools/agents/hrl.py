@@ -94,6 +94,8 @@ class HRLConfig:
         return cls(**data, ppo=ppo, ddqn=DDQNConfig(**ddqn_data))
 
 
+_PPO_8_ENVS = {"num_envs": 8, "num_steps": 128, "minibatch_size": 256, "update_epochs": 4, "anneal_lr": False}
+
 PROFILES: dict[str, dict[str, Any]] = {
     # seconds: CI and the smoke test
     "smoke": {
@@ -105,12 +107,12 @@ PROFILES: dict[str, dict[str, Any]] = {
         "ppo": {"num_envs": 4, "num_steps": 64, "minibatch_size": 128, "update_epochs": 2, "anneal_lr": False},
         "ddqn": {"gamma": 0.999, "eps_decay_steps": 4},
     },
-    # minutes to an hour on 2 CPU cores
+    # ~52-70 s a decision with pixels on 2 CPU cores (about 2 hours); 8-20 min with inputs="state"
     "quick": {
         "iterations": 120,
         "worker_steps": 8192,
         "eval_episodes": 20,
-        "ppo": {"num_envs": 8, "num_steps": 128, "minibatch_size": 256, "update_epochs": 4, "anneal_lr": False},
+        "ppo": _PPO_8_ENVS,
         "ddqn": {"gamma": 0.999, "eps_decay_steps": 90},
     },
     # the full budget
@@ -118,7 +120,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         "iterations": 600,
         "worker_steps": 32768,
         "eval_episodes": 100,
-        "ppo": {"num_envs": 8, "num_steps": 128, "minibatch_size": 256, "update_epochs": 4, "anneal_lr": False},
+        "ppo": _PPO_8_ENVS,
         "ddqn": {"gamma": 0.999, "eps_decay_steps": 450},
     },
 }
@@ -128,7 +130,7 @@ def profile_config(profile: str, **overrides: Any) -> HRLConfig:
     """The `HRLConfig` of a named profile (``smoke``, ``quick``, ``paper``) with field overrides."""
     if profile not in PROFILES:
         raise ValueError(f"unknown profile {profile!r}; valid profiles are {sorted(PROFILES)}")
-    data = {**HRLConfig().to_dict(), **_deep_merge(HRLConfig().to_dict(), PROFILES[profile])}
+    data = _deep_merge(HRLConfig().to_dict(), PROFILES[profile])
     return HRLConfig.from_dict(_deep_merge(data, overrides))
 
 
