@@ -35,6 +35,7 @@ METRIC_FIELDS = (
     "iteration",
     "env_steps",
     "wall_s",
+    "node",
     "macro_step",
     "depth",
     "worker_success",

@@ -84,6 +84,7 @@ class World:
         self._site_body_rows = np.array([self.body_index[m.body] for m in self.sites], dtype=int)
         self._site_offsets = np.array([m.offset for m in self.sites])
         self._target_row = self.body_index["target"]
+        self._tool_sites = np.array([i for i, m in enumerate(self.sites) if m.kind == layout.TOOL], dtype=int)
         self._compatible = set(self.compatible_pairs)
         self._blocked: set[Pair] = set()
         self._status_key: tuple[Pair, ...] | None = None
@@ -142,15 +143,10 @@ class World:
         if not contacts:
             return []
         made: list[Pair] = []
-        busy = {m for c in self.backend.connections() for m in c}
-        joined_tools = {self._owners(c) for c in self.backend.connections() if self._is_tool_pair(c)}
+        busy, joined_tools = self._occupancy(self.backend.connections())
         for key in sorted(contacts):
-            if key not in self._compatible or key in self._blocked:
+            if key in self._blocked or not self._weld_allowed(key, busy, joined_tools):
                 continue
-            if key[0] in busy or key[1] in busy:
-                continue  # a magnet holds one partner
-            if self._is_tool_pair(key) and self._owners(key) in joined_tools:
-                continue  # two tools join at one place only
             self.backend.connect(*key)
             busy.update(key)
             if self._is_tool_pair(key):
@@ -159,6 +155,18 @@ class World:
         if made:
             self._connections = self.backend.connections()
         return made
+
+    def _occupancy(self, connections: tuple[Pair, ...]) -> tuple[set[str], set[frozenset[str]]]:
+        """Magnets that hold a partner, and the pairs of tools already joined."""
+        busy = {m for c in connections for m in c}
+        return busy, {self._owners(c) for c in connections if self._is_tool_pair(c)}
+
+    def _weld_allowed(self, key: Pair, busy: set[str], joined_tools: set[frozenset[str]]) -> bool:
+        if key not in self._compatible:
+            return False
+        if key[0] in busy or key[1] in busy:
+            return False  # a magnet holds one partner
+        return not (self._is_tool_pair(key) and self._owners(key) in joined_tools)  # tools join at one place
 
     def _is_tool_pair(self, key: Pair) -> bool:
         return all(self.sites[self.site_index[m]].kind == layout.TOOL for m in key)
@@ -258,6 +266,25 @@ class World:
         if step.kind == GOAL:
             return float(max(0.0, self._poses[self._target_row, 1] - self.spec.goal.y_max))
         return 0.0 if self.held_by(step.a) is None else 1.0
+
+    def could_change_abstract_state(self, step: MacroStep) -> bool:
+        """Whether success of `step` could change the abstract state from here. False for a pair that
+        can only touch (two points on one body, two hands, a point and the target) and for a pair
+        the magnet rule forbids now (a magnet already holds a partner, the tools are joined elsewhere);
+        True for an existing weld, the goal and releases."""
+        if step.kind != PAIR:
+            return True
+        key = pair(step.a, step.b)
+        if key in self._connections:
+            return True
+        return self._weld_allowed(key, *self._occupancy(self._connections))
+
+    def tool_to_target_distance(self) -> float:
+        """Distance from the target centre to the nearest tool magnet, metres (inf without tools)."""
+        if len(self._tool_sites) == 0:
+            return float("inf")
+        gaps = self._magnet_pos[self._tool_sites] - self._poses[self._target_row, :2]
+        return float(np.sqrt((gaps**2).sum(axis=1)).min())
 
     def success(self, step: MacroStep) -> bool:
         """Whether the macro-step is achieved: a compatible pair is welded, an incompatible pair

@@ -126,3 +126,17 @@ def test_bad_commands_rejected(world: World) -> None:
 def test_unknown_backend_named() -> None:
     with pytest.raises(ValueError, match=r"valid backends are \['pymunk', 'pybullet'\]"):
         World(paper_t_tool(), backend="box2d")
+
+
+def test_which_macro_steps_could_change_the_abstract_state(world: World) -> None:
+    could = world.could_change_abstract_state
+    assert could(MacroStep(PAIR, "right.hand", "crossbar.0"))
+    for touch_only in (("crossbar.0", "crossbar.1"), ("left.hand", "right.hand"), ("stem.0", "target")):
+        assert not could(MacroStep(PAIR, *touch_only))
+    assert could(MacroStep(GOAL)) and could(MacroStep(RELEASE, "left"))
+    place_tool_on_hand(world, "stem", -0.5, "left")
+    world.step(np.zeros(6))  # left.hand holds stem.0
+    assert could(MacroStep(PAIR, "left.hand", "stem.0"))  # the weld that exists
+    assert not could(MacroStep(PAIR, "left.hand", "crossbar.0"))  # the hand is busy
+    assert not could(MacroStep(PAIR, "stem.0", "crossbar.1"))  # stem.0 is busy
+    assert could(MacroStep(PAIR, "stem.1", "crossbar.1"))

@@ -121,12 +121,13 @@ class RolloutBuffer:
 
 
 class ReplayBuffer:
-    """Ring buffer of SMDP transitions ``(obs, action, reward, next_obs, done, duration)``.
+    """Ring buffer of SMDP transitions ``(obs, action, reward, next_obs, done, duration, next_mask)``.
 
     ``done`` is *termination* (no bootstrap); a truncated transition is stored with ``done=0``.
     ``duration`` is the number of primitive steps the macro-step took (1 for an ordinary MDP).
     Shapes: obs/next_obs ``(capacity, *obs_shape)`` (float32 by default), action int64, reward and
-    done float32, duration int64, all ``(capacity,)``. Once full, new transitions overwrite the oldest.
+    done float32, duration int64, all ``(capacity,)``; ``next_mask`` bool ``(capacity, n_actions)`` (the
+    actions allowed at ``next_obs``; all True unless given). Once full, new transitions overwrite the oldest.
     """
 
     def __init__(
@@ -135,6 +136,7 @@ class ReplayBuffer:
         obs_shape: tuple[int, ...] | int,
         device: torch.device | str = "cpu",
         obs_dtype: torch.dtype = torch.float32,
+        n_actions: int = 1,
     ) -> None:
         if capacity < 1:
             raise ValueError("capacity must be >= 1")
@@ -146,15 +148,27 @@ class ReplayBuffer:
         self.rewards = torch.zeros(self.capacity, dtype=torch.float32, device=self.device)
         self.dones = torch.zeros(self.capacity, dtype=torch.float32, device=self.device)
         self.durations = torch.ones(self.capacity, dtype=torch.int64, device=self.device)
+        self.next_masks = torch.ones((self.capacity, max(1, int(n_actions))), dtype=torch.bool, device=self.device)
         self.pos = 0  # next slot to write
         self.size = 0
 
     def __len__(self) -> int:
         return self.size
 
-    def add(self, obs: Any, action: int, reward: float, next_obs: Any, done: bool, duration: int = 1) -> None:
-        """Store one transition (``obs``/``next_obs``: array-like of ``obs_shape``)."""
+    def add(
+        self,
+        obs: Any,
+        action: int,
+        reward: float,
+        next_obs: Any,
+        done: bool,
+        duration: int = 1,
+        next_mask: Any = None,
+    ) -> None:
+        """Store one transition (``obs``/``next_obs``: array-like of ``obs_shape``; ``next_mask``:
+        bool ``(n_actions,)`` of the actions allowed at ``next_obs``, None for all)."""
         i = self.pos
+        self.next_masks[i] = True if next_mask is None else torch.as_tensor(np.asarray(next_mask, dtype=bool))
         self.obs[i] = torch.as_tensor(np.asarray(obs)).to(self.obs)
         self.next_obs[i] = torch.as_tensor(np.asarray(next_obs)).to(self.obs)
         self.actions[i] = int(action)
@@ -168,7 +182,7 @@ class ReplayBuffer:
         """A uniform minibatch (without replacement when ``batch_size <= len(self)``).
 
         Returns a dict with ``obs (B, *obs_shape)``, ``actions (B,)``, ``rewards (B,)``,
-        ``next_obs (B, *obs_shape)``, ``dones (B,)``, ``durations (B,)``.
+        ``next_obs (B, *obs_shape)``, ``dones (B,)``, ``durations (B,)``, ``next_masks (B, n_actions)``.
         """
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
@@ -184,6 +198,7 @@ class ReplayBuffer:
             "next_obs": self.next_obs[idx],
             "dones": self.dones[idx],
             "durations": self.durations[idx],
+            "next_masks": self.next_masks[idx],
         }
 
     def state_dict(self) -> dict[str, Any]:
@@ -199,6 +214,7 @@ class ReplayBuffer:
             "rewards": self.rewards[:n].cpu().clone(),
             "dones": self.dones[:n].cpu().clone(),
             "durations": self.durations[:n].cpu().clone(),
+            "next_masks": self.next_masks[:n].cpu().clone(),
         }
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
@@ -208,4 +224,6 @@ class ReplayBuffer:
         n = int(state["size"])
         for name in ("obs", "next_obs", "actions", "rewards", "dones", "durations"):
             getattr(self, name)[:n] = state[name].to(self.device)
+        if "next_masks" in state:
+            self.next_masks[:n] = state["next_masks"].to(self.device)
         self.size, self.pos = n, int(state["pos"])

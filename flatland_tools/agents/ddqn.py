@@ -91,6 +91,7 @@ def ddqn_target(
     next_q_target: torch.Tensor,
     done: torch.Tensor,
     gamma_k: torch.Tensor | float,
+    next_mask: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Double-DQN target ``r + gamma_k * (1 - done) * Q_target(s', argmax_a Q_online(s', a))``.
 
@@ -100,11 +101,16 @@ def ddqn_target(
         next_q_target: ``(B, A)`` target-network Q-values at the next state (evaluates it).
         done: ``(B,)`` 1 where the episode *terminated* (no bootstrap); truncation is not done.
         gamma_k: discount, scalar or ``(B,)``; ``gamma ** k`` for a macro-step of ``k`` primitive steps.
+        next_mask: optional bool ``(B, A)``: the actions allowed at the next state (the argmax is
+            taken over these only; a row with none allowed falls back to all actions).
 
     Returns:
         ``(B,)`` targets (no gradient flows through them).
     """
     with torch.no_grad():
+        if next_mask is not None:
+            allowed = next_mask.bool() | ~next_mask.bool().any(dim=1, keepdim=True)
+            next_q_online = next_q_online.masked_fill(~allowed, float("-inf"))
         a_star = next_q_online.argmax(dim=1, keepdim=True)
         q_next = next_q_target.gather(1, a_star).squeeze(1)
         return reward.float() + torch.as_tensor(gamma_k, dtype=torch.float32) * (1.0 - done.float()) * q_next
@@ -137,7 +143,7 @@ class DDQNAgent:
         self.optimizer = torch.optim.Adam(
             self.q.parameters(), lr=cfg.learning_rate, betas=tuple(cfg.adam_betas), eps=cfg.adam_eps
         )
-        self.buffer = ReplayBuffer(cfg.buffer_size, self.obs_dim, self.device)
+        self.buffer = ReplayBuffer(cfg.buffer_size, self.obs_dim, self.device, n_actions=self.n_actions)
         self.num_steps = 0  # observe() calls
         self.num_updates = 0
 
@@ -153,22 +159,40 @@ class DDQNAgent:
         with torch.no_grad():
             return self.q(x.reshape(1, -1))[0] if x.dim() <= 1 else self.q(x)
 
-    def act(self, obs: Any, epsilon: float | None = None) -> int:
-        """Epsilon-greedy action for one observation ``(obs_dim,)``; ``epsilon=None`` uses the schedule."""
+    def act(self, obs: Any, epsilon: float | None = None, mask: Any = None) -> int:
+        """Epsilon-greedy action for one observation ``(obs_dim,)``; ``epsilon=None`` uses the schedule.
+
+        ``mask``: optional bool ``(n_actions,)`` of the allowed actions (both the random and the
+        greedy choice keep to them).
+        """
         eps = self.epsilon() if epsilon is None else float(epsilon)
+        allowed = (
+            torch.ones(self.n_actions, dtype=torch.bool) if mask is None else torch.as_tensor(np.asarray(mask, bool))
+        )
+        if allowed.shape != (self.n_actions,) or not bool(allowed.any()):
+            raise ValueError(f"mask must be a bool array of shape ({self.n_actions},) with at least one True")
         if float(torch.rand((), generator=self.generator)) < eps:
-            return int(torch.randint(self.n_actions, (), generator=self.generator))
-        return int(self.q_values(obs).argmax())
+            choices = torch.nonzero(allowed).squeeze(1)
+            return int(choices[torch.randint(len(choices), (), generator=self.generator)])
+        return int(self.q_values(obs).masked_fill(~allowed, float("-inf")).argmax())
 
     # ---- learning ----
     def observe(
-        self, obs: Any, action: int, reward: float, next_obs: Any, done: bool, duration: int = 1
+        self,
+        obs: Any,
+        action: int,
+        reward: float,
+        next_obs: Any,
+        done: bool,
+        duration: int = 1,
+        next_mask: Any = None,
     ) -> dict[str, float] | None:
-        """Store a transition (``done`` = terminated) and train every ``train_freq`` calls.
+        """Store a transition (``done`` = terminated; ``next_mask``: the actions allowed at
+        ``next_obs``, None for all) and train every ``train_freq`` calls.
 
         Returns the update's stats, or None if no update ran.
         """
-        self.buffer.add(obs, action, reward, next_obs, done, duration)
+        self.buffer.add(obs, action, reward, next_obs, done, duration, next_mask)
         self.num_steps += 1
         if self.num_steps % max(self.config.train_freq, 1) == 0:
             return self.update()
@@ -185,7 +209,9 @@ class DDQNAgent:
         b = self.buffer.sample(c.batch_size, self.generator)
         with torch.no_grad():
             gamma_k = c.gamma ** b["durations"].float() if c.smdp_discount else torch.full_like(b["rewards"], c.gamma)
-            target = ddqn_target(b["rewards"], self.q(b["next_obs"]), self.q_target(b["next_obs"]), b["dones"], gamma_k)
+            target = ddqn_target(
+                b["rewards"], self.q(b["next_obs"]), self.q_target(b["next_obs"]), b["dones"], gamma_k, b["next_masks"]
+            )
         q = self.q(b["obs"]).gather(1, b["actions"].unsqueeze(1)).squeeze(1)
         loss = F.smooth_l1_loss(q, target) if c.loss == "huber" else F.mse_loss(q, target)
         self.optimizer.zero_grad(set_to_none=True)

@@ -9,12 +9,18 @@ One iteration (Algorithm 2 with Algorithm 1 inside):
    network would make every new macro-step disturb the learned ones) is trained with PPO for
    ``worker_steps`` steps from the node's k saved start states.
 3. The worker is run k times from those start states. If it succeeds often enough, the abstract
-   state reached is the next node, and its successful end states become that node's start states.
+   state reached is the next node, and its successful end states join that node's start states
+   (a pool of the latest ``pool_size``, so that workers see more than k layouts).
 4. The manager is rewarded with the novelty of the node reached (+ the goal reward) and learns,
    with the SMDP discount over the primitive steps taken.
 
 Nothing here knows which sequence builds the T: every macro-step derived from the scene is open
-to the manager at every node.
+to the manager at every node, except (with ``mask_macro_steps``) those that cannot change the
+abstract state there, by rules that hold for any scene: a pair that can only touch, never weld
+(two points on one rigid body, two hands, a point and the target), a pair the magnet rule forbids
+at that node (a magnet already holds a partner), or a macro-step that already holds in every
+start state of the node (a release with an empty hand, a weld that exists).
+A worker that already succeeds at a node (``skip_training_above``) is run there, not trained.
 """
 
 from __future__ import annotations
@@ -53,6 +59,8 @@ class HRLConfig:
     worker_max_steps: int = 300
     """Step cap of one sub-task episode (control steps of 0.1 s)."""
     k_start_states: int = 5
+    pool_size: int = 40
+    """Start states kept per node (the latest successful end states of the macro-steps into it)."""
     success_threshold: float = 0.6
     """Fraction of the k worker runs that must succeed for the manager to move to the new node."""
     max_depth: int = 6
@@ -61,6 +69,14 @@ class HRLConfig:
     novelty_mode: str = "first_visit"
     """``first_visit`` (the paper's "new state" reward) or ``inverse_sqrt`` (1/sqrt(visits))."""
     goal_reward: float = 10.0
+    mask_macro_steps: bool = True
+    """Hide the macro-steps that cannot change anything at a node (see the module docstring)."""
+    skip_training_above: float = 0.8
+    """A worker whose latest k runs at a node succeeded at least this often is not trained again
+    there (its PPO budget goes to the macro-steps still being learned)."""
+    goal_approach_scale: float = 5.0
+    """Worker reward per metre the nearest tool magnet gains on the target in the target-to-goal
+    macro-step (0 = the paper's reward, which pays only once the target moves)."""
     progress_scale: float = 2.0
     """Manager bonus per unit rise of a worker's competence at a node (learning progress); competence
     is the mean over the k runs of 1 for a success, else the fraction of the distance closed."""
@@ -153,6 +169,7 @@ def make_subtask_env(config: HRLConfig, macro: MacroStep, pool: list[WorldState]
         macro_step=macro,
         start_states=pool,
         max_steps=config.worker_max_steps,
+        approach_scale=config.goal_approach_scale,
     )
     return FrameStackImage(env, config.frame_stack) if config.inputs != "state" else env
 
@@ -255,6 +272,7 @@ class HRLTrainer:
         self.edges: dict[tuple[Node, int], tuple[Node, float, float]] = {}
         """(node, macro index) -> (next node, success rate, mean steps) of the latest attempt."""
         self.competence: dict[tuple[Node, int], float] = {}
+        self._masks: dict[Node, np.ndarray] = {}
         self.node = self.root
         self.depth = 0
         self.iteration = 0
@@ -288,11 +306,13 @@ class HRLTrainer:
         """One manager decision; returns the iteration's metrics."""
         cfg = self.config
         obs = np.asarray(self.node, np.float32)
-        action = self.manager.act(obs)
+        action = self.manager.act(obs, mask=self.allowed(self.node))
         macro = self.macro_steps[action]
         pool = self.pools.get(self.node)
-        worker = None
-        if macro.kind != RELEASE and not self._already_done(macro, pool):
+        last = self.edges.get((self.node, action))
+        worker = self.workers.get(macro.label)
+        needs_training = last is None or last[1] < cfg.skip_training_above
+        if macro.kind != RELEASE and needs_training and not self._already_done(macro, pool):
             worker = self.worker(macro)
             self.train_worker(worker, pool)
         runs = run_worker(cfg, worker, macro, pool, seed=int(self.rng.integers(2**31)))
@@ -307,7 +327,9 @@ class HRLTrainer:
                 ends.setdefault(node, []).append(state)
             next_node = max(ends, key=lambda n: len(ends[n]))
             if next_node != self.node:
-                self.pools[next_node] = ends[next_node]
+                kept = self.pools.setdefault(next_node, [])
+                kept.extend(ends[next_node])
+                del kept[: -cfg.pool_size]
         goal = bool(next_node[-1])
         moved = next_node != self.node  # staying put (a failed macro-step) earns no novelty
         # learning progress: how much closer (on average) the worker now gets than last time here
@@ -319,12 +341,15 @@ class HRLTrainer:
         reward += cfg.progress_scale * progress if macro.kind != RELEASE else 0.0
         reward -= cfg.decision_cost
         self.edges[(self.node, action)] = (next_node, rate, steps)
-        self.manager.observe(obs, action, reward, np.asarray(next_node, np.float32), goal, max(1, round(steps)))
+        self.manager.observe(
+            obs, action, reward, np.asarray(next_node, np.float32), goal, max(1, round(steps)), self.allowed(next_node)
+        )
         self.iteration += 1
         self.depth += 1
         metrics = {
             "iteration": self.iteration,
             "env_steps": self.env_steps,
+            "node": "".join(map(str, self.node)),
             "macro_step": macro.label,
             "depth": self.depth,
             "worker_success": rate,
@@ -347,17 +372,34 @@ class HRLTrainer:
         weights = np.array([1.0 / math.sqrt(1 + self.novelty.count(n)) for n in known])
         return known[int(self.rng.choice(len(known), p=weights / weights.sum()))]
 
+    def allowed(self, node: Node) -> np.ndarray:
+        """Bool ``(n_macro_steps,)``: the macro-steps the manager may pick at `node` (computed on the
+        node's first visit from its start states, or from a fresh layout at the root)."""
+        if node not in self._masks:
+            mask = np.ones(len(self.macro_steps), dtype=bool)
+            if self.config.mask_macro_steps:
+                world = World(_resolve(self.config.scene), self.config.backend)
+                try:
+                    states = self.pools.get(node)
+                    if not states:
+                        world.reset(np.random.default_rng(self.config.seed))
+                        states = [world.get_state()]
+                    for i, macro in enumerate(self.macro_steps):
+                        mask[i] = _could_change_in_any(world, macro, states) and not _holds_in_all(world, macro, states)
+                finally:
+                    world.close()
+                if not mask.any():
+                    mask[:] = True
+            self._masks[node] = mask
+        return self._masks[node]
+
     def _already_done(self, macro: MacroStep, pool: list[WorldState] | None) -> bool:
         """Whether `macro` holds in every start state of the node (nothing to learn there)."""
         if pool is None:
             return False
         world = World(_resolve(self.config.scene), self.config.backend)
         try:
-            for state in pool:
-                world.set_state(state)
-                if not world.success(macro):
-                    return False
-            return True
+            return _holds_in_all(world, macro, pool)
         finally:
             world.close()
 
@@ -365,7 +407,8 @@ class HRLTrainer:
         """The manager's greedy plan from the root, following the transitions it has seen."""
         node, plan, seen = self.root, [], set()
         for _ in range(self.config.max_depth):
-            action = int(self.manager.q_values(np.asarray(node, np.float32)).argmax())
+            q = self.manager.q_values(np.asarray(node, np.float32))
+            action = int(q.masked_fill(~torch.as_tensor(self.allowed(node)), float("-inf")).argmax())
             plan.append(self.macro_steps[action])
             edge = self.edges.get((node, action))
             if edge is None or edge[0] == node or (node, action) in seen:
@@ -382,6 +425,24 @@ class HRLTrainer:
             metrics = self.step()
             if callback is not None:
                 callback(metrics)
+
+
+def _could_change_in_any(world: World, macro: MacroStep, states: list[WorldState]) -> bool:
+    """Whether `macro` could change the abstract state from at least one of `states`."""
+    for state in states:
+        world.set_state(state)
+        if world.could_change_abstract_state(macro):
+            return True
+    return False
+
+
+def _holds_in_all(world: World, macro: MacroStep, states: list[WorldState]) -> bool:
+    """Whether `macro` already holds in every one of `states` (restored into `world`)."""
+    for state in states:
+        world.set_state(state)
+        if not world.success(macro):
+            return False
+    return True
 
 
 def _resolve(scene: str) -> Any:

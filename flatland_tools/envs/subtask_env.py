@@ -9,14 +9,17 @@ import numpy as np
 from gymnasium import spaces
 
 from flatland_tools.envs.tool_env import FlatlandEnv
-from flatland_tools.world import RELEASE, MacroStep, WorldState, resolve_macro_step
+from flatland_tools.world import GOAL, RELEASE, MacroStep, WorldState, resolve_macro_step
 
 
 class SubtaskEnv(FlatlandEnv):
     """Carry out one macro-step with 6 joint commands in [-1, 1].
 
     Reward per step: ``progress_scale * (previous distance - distance)`` (metres) plus
-    ``success_bonus`` on success. Ends (terminated) on success, truncated after `max_steps`.
+    ``success_bonus`` on success. For the target-to-goal macro-step, ``approach_scale`` (0 = the
+    paper's reward) adds the same kind of term for the distance from the target to the nearest tool
+    magnet, so that a worker is paid for bringing a tool to the target before the target moves at all.
+    Ends (terminated) on success, truncated after `max_steps`.
     Each reset starts from a state drawn from `start_states` (the k saved end states of the
     previous macro-step), or from a fresh random layout when the pool is empty.
     A release macro-step succeeds on its first step whatever the action.
@@ -30,6 +33,7 @@ class SubtaskEnv(FlatlandEnv):
         max_steps: int = 300,
         progress_scale: float = 10.0,
         success_bonus: float = 10.0,
+        approach_scale: float = 0.0,
         **kwargs: Any,
     ) -> None:
         super().__init__(*args, **kwargs)
@@ -39,12 +43,14 @@ class SubtaskEnv(FlatlandEnv):
         self.max_steps = max_steps
         self.progress_scale = float(progress_scale)
         self.success_bonus = float(success_bonus)
+        self.approach_scale = float(approach_scale) if self.macro_step.kind == GOAL else 0.0
         self.start_states: list[WorldState] = []
         self.set_start_states(start_states or [])
         self.action_space = spaces.Box(-1.0, 1.0, (self.world.n_joints,), np.float32)
         self.observation_space = self.observer.space
         self._steps = 0
         self._distance = 0.0
+        self._approach = 0.0
 
     def set_start_states(self, states: Sequence[WorldState]) -> None:
         """Replace the pool of start states (copied)."""
@@ -59,6 +65,7 @@ class SubtaskEnv(FlatlandEnv):
             self.world.reset(self.np_random)
         self._steps = 0
         self._distance = self.world.distance(self.macro_step)
+        self._approach = self._approach_distance()
         return self.observer.observe(), self._info()
 
     def step(self, action: Any):
@@ -71,10 +78,17 @@ class SubtaskEnv(FlatlandEnv):
         success = self.world.success(self.macro_step)
         reward = self.progress_scale * (self._distance - distance) + (self.success_bonus if success else 0.0)
         self._distance = distance
+        if self.approach_scale:
+            approach = self._approach_distance()
+            reward += self.approach_scale * (self._approach - approach)
+            self._approach = approach
         truncated = not success and self._steps >= self.max_steps
         if self.render_mode == "human":
             self.render()
         return self.observer.observe(), float(reward), success, truncated, self._info()
+
+    def _approach_distance(self) -> float:
+        return min(self.world.tool_to_target_distance(), 10.0) if self.approach_scale else 0.0
 
     def _info(self) -> dict[str, Any]:
         return {

@@ -64,6 +64,26 @@ def test_ddqn_target_by_hand() -> None:
     assert torch.allclose(y_scalar, torch.tensor([19.0, 27.5, 2.0]))
 
 
+def test_ddqn_target_with_mask_by_hand() -> None:
+    reward = torch.tensor([1.0, 0.5])
+    q_online = torch.tensor([[1.0, 3.0], [2.0, 0.0]])  # unmasked argmax: 1, 0
+    q_target = torch.tensor([[10.0, 20.0], [30.0, 40.0]])
+    mask = torch.tensor([[True, False], [False, False]])  # row 0: only action 0; row 1: none -> all
+    y = ddqn_target(reward, q_online, q_target, torch.zeros(2), 0.5, mask)
+    assert torch.allclose(y, torch.tensor([1.0 + 0.5 * 10.0, 0.5 + 0.5 * 30.0]))
+
+
+def test_act_keeps_to_the_mask() -> None:
+    agent = DDQNAgent(3, 4, DDQNConfig(seed=0))
+    mask = np.array([False, True, False, True])
+    obs = np.zeros(3, np.float32)
+    for eps in (0.0, 1.0):
+        assert {agent.act(obs, eps, mask) for _ in range(50)} <= {1, 3}
+    assert {agent.act(obs, 1.0, mask) for _ in range(50)} == {1, 3}
+    with pytest.raises(ValueError, match="mask"):
+        agent.act(obs, 0.0, np.zeros(4, bool))
+
+
 @pytest.mark.parametrize("smdp", [True, False])
 def test_agent_update_uses_smdp_discount(smdp: bool) -> None:
     cfg = DDQNConfig(learning_rate=0.0, learning_starts=0, batch_size=1, gamma=0.9, smdp_discount=smdp)

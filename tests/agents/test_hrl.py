@@ -18,6 +18,7 @@ from flatland_tools.agents.hrl import (
     make_subtask_env,
     make_worker_net,
     profile_config,
+    run_worker,
 )
 from flatland_tools.agents.ppo import PPOConfig, evaluate_policy, make_vec_env, train_ppo
 from flatland_tools.cli import train_main
@@ -80,6 +81,27 @@ def test_flatland_train_smoke_writes_a_resumable_run(tmp_path: Path, capsys: pyt
     train_main(["--out", str(out), "--resume", "--iterations", "4", "--no-eval"])
     assert len(runs.read_metrics(out)) == 4
     assert json.loads((out / runs.SUMMARY).read_text())["iterations"] == 4
+
+
+def test_flatland_train_smoke_shows_learning_progress(tmp_path: Path) -> None:
+    """The smoke run (seconds) learns something: its best reaching worker succeeds from the root's
+    layouts far more often than the same network untrained."""
+    out = tmp_path / "run"
+    train_main(["--profile", "smoke", "--inputs", "state", "--seed", "0", "--out", str(out), "--no-eval"])
+    trainer = load_trainer(runs.load_checkpoint(out))
+    root_rows = [r for r in runs.read_metrics(out) if r["node"] == "".join(map(str, trainer.root))]
+    reaching = [r for r in root_rows if r["macro_step"].split(" -> ")[0].endswith(".hand")]
+    assert reaching, "the smoke run tried no reaching macro-step at the root"
+    best = max(reaching, key=lambda r: float(r["worker_success"]))["macro_step"]
+    worker = trainer.workers[best]
+    trainer.config.k_start_states = 10
+    untrained = HRLTrainer(trainer.config).worker(worker.macro)
+    # (success, fraction of the distance closed) over the same 10 layouts
+    learned, before = (
+        np.mean([(r[0], r[4]) for r in run_worker(trainer.config, w, worker.macro, None, seed=777)], axis=0)
+        for w in (worker, untrained)
+    )
+    assert learned[0] >= before[0] + 0.2 and learned[1] >= before[1] + 0.2, (best, before, learned)
 
 
 def test_resume_rejects_corrupt_checkpoint(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:

@@ -1,0 +1,184 @@
+"""Teacher-student distillation: pixel workers learn to imitate state-input workers (DAgger).
+
+A hierarchy trained with ``inputs="state"`` runs ~15x faster than one trained from pixels, because
+its workers are small MLPs on salient positions. Its learned workers then serve as teachers for
+pixel workers (the paper's network, ``vision+proprio`` or ``vision``): the student acts, the
+teacher labels every state the student visits with its own greedy action, and the student is
+trained by regression on everything labelled so far (DAgger, Ross et al. 2011). In the first
+round the teacher's action is executed with probability ``beta`` so the student sees the states
+of successful runs before it can reach them itself.
+
+Nothing here is scripted: the teacher is the learned state-input hierarchy, and the manager (its
+macro-step sequence, Q-values, discovered nodes and start states) is carried over unchanged.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from flatland_tools.agents.buffers import obs_to_tensor
+from flatland_tools.agents.hrl import HRLConfig, HRLTrainer, Node, Worker, act_greedy, make_subtask_env
+from flatland_tools.envs.observation import Observer
+from flatland_tools.world import RELEASE, MacroStep, WorldState
+
+
+@dataclass
+class DistillConfig:
+    """DAgger settings (per macro-step of the teacher's greedy sequence)."""
+
+    rounds: int = 6
+    steps_per_round: int = 3072
+    """Student-driven environment steps labelled by the teacher per round."""
+    num_envs: int = 8
+    epochs: int = 3
+    """Passes over the aggregated data set after each round."""
+    minibatch_size: int = 128
+    learning_rate: float = 3e-4
+    buffer_size: int = 24_000
+    """Labelled samples kept per macro-step (oldest dropped first); ~84 KB each for 4 stacked 84x84 frames."""
+    beta: float = 0.5
+    """Probability of executing the teacher's action in the first round (0 afterwards)."""
+    seed: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class _Dataset:
+    """Ring buffer of (student observation, teacher action) pairs, stored as tensors."""
+
+    def __init__(self, capacity: int) -> None:
+        self.capacity = capacity
+        self.obs: dict[str, torch.Tensor] = {}
+        self.actions: torch.Tensor | None = None
+        self.size = 0
+        self.pos = 0
+
+    def add(self, obs: dict[str, np.ndarray], action: np.ndarray) -> None:
+        if self.actions is None:
+            self.obs = {k: torch.zeros((self.capacity, *v.shape), dtype=obs_to_tensor(v).dtype) for k, v in obs.items()}
+            self.actions = torch.zeros((self.capacity, *action.shape))
+        for k, v in obs.items():
+            self.obs[k][self.pos] = obs_to_tensor(v)
+        self.actions[self.pos] = torch.as_tensor(action)
+        self.pos = (self.pos + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def minibatches(self, batch_size: int, generator: torch.Generator) -> Any:
+        assert self.actions is not None
+        order = torch.randperm(self.size, generator=generator)
+        for start in range(0, self.size, batch_size):
+            idx = order[start : start + batch_size]
+            yield {k: v[idx] for k, v in self.obs.items()}, self.actions[idx]
+
+
+def imitation_loss(student_mean: torch.Tensor, teacher_action: torch.Tensor) -> torch.Tensor:
+    """Mean squared error between the student's action mean (B, A) and the teacher's action (B, A)."""
+    return F.mse_loss(student_mean, teacher_action)
+
+
+def distill_worker(
+    config: HRLConfig,
+    macro: MacroStep,
+    pool: list[WorldState] | None,
+    teacher: torch.nn.Module,
+    student: Worker,
+    dcfg: DistillConfig,
+) -> dict[str, Any]:
+    """DAgger for one macro-step: `student` (pixels) imitates `teacher` (a state-input policy).
+
+    Returns per-round ``success`` (fraction of finished episodes that succeeded, student acting)
+    and ``loss`` (mean imitation loss), plus ``env_steps`` and ``time_s``.
+    """
+    rng = np.random.default_rng(dcfg.seed)
+    generator = torch.Generator().manual_seed(dcfg.seed)
+    envs = [make_subtask_env(config, macro, pool) for _ in range(dcfg.num_envs)]
+    teachers_view = [Observer(env.unwrapped.world, "state") for env in envs]
+    obs = [env.reset(seed=int(rng.integers(2**31)))[0] for env in envs]
+    data = _Dataset(dcfg.buffer_size)
+    optimizer = torch.optim.Adam(student.net.parameters(), lr=dcfg.learning_rate)
+    history: dict[str, Any] = {"success": [], "loss": [], "env_steps": 0}
+    start = time.perf_counter()
+    for round_index in range(dcfg.rounds):
+        beta = dcfg.beta if round_index == 0 else 0.0
+        finished: list[bool] = []
+        for _ in range(dcfg.steps_per_round // dcfg.num_envs):
+            for i, env in enumerate(envs):
+                label = act_greedy(teacher, teachers_view[i].observe())
+                data.add(obs[i], label)
+                action = label if rng.random() < beta else act_greedy(student.policy(), obs[i])
+                obs[i], _, terminated, truncated, info = env.step(action)
+                if terminated or truncated:
+                    finished.append(bool(info["is_success"]))
+                    obs[i] = env.reset(seed=int(rng.integers(2**31)))[0]
+        history["env_steps"] += (dcfg.steps_per_round // dcfg.num_envs) * dcfg.num_envs
+        losses = []
+        for _ in range(dcfg.epochs):
+            for batch_obs, batch_actions in data.minibatches(dcfg.minibatch_size, generator):
+                mean, _ = student.net(batch_obs)
+                loss = imitation_loss(mean, batch_actions)
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                optimizer.step()
+                losses.append(float(loss.detach()))
+        history["success"].append(float(np.mean(finished)) if finished else float("nan"))
+        history["loss"].append(float(np.mean(losses)))
+    for env in envs:
+        env.close()
+    history["time_s"] = time.perf_counter() - start
+    return history
+
+
+def distill_trainer(
+    teacher: HRLTrainer, inputs: str, dcfg: DistillConfig | None = None, log: Any = print
+) -> tuple[HRLTrainer, dict[str, Any]]:
+    """A pixel-input `HRLTrainer` with the teacher's manager and distilled workers.
+
+    Walks the teacher's greedy macro-step sequence from the root; for each macro-step it distils
+    the teacher's worker into a fresh pixel network on that node's start states.
+    """
+    if teacher.config.inputs != "state":
+        raise ValueError(f"the teacher must be trained with inputs='state', got inputs={teacher.config.inputs!r}")
+    if inputs == "state":
+        raise ValueError("the student needs pixel inputs: 'vision+proprio' or 'vision'")
+    dcfg = dcfg or DistillConfig(seed=teacher.config.seed)
+    config = HRLConfig.from_dict({**teacher.config.to_dict(), "inputs": inputs})
+    student = HRLTrainer(config)
+    student.manager.load_state_dict(teacher.manager.state_dict())
+    student.novelty.load_state_dict(teacher.novelty.state_dict())
+    student.pools = {node: [s.copy() for s in states] for node, states in teacher.pools.items()}
+    student.edges = dict(teacher.edges)
+    student.competence = dict(teacher.competence)
+    student.iteration, student.env_steps = teacher.iteration, teacher.env_steps
+    report: dict[str, Any] = {"config": dcfg.to_dict(), "macro_steps": {}}
+    node: Node = teacher.root
+    for macro in teacher.greedy_sequence():
+        action = teacher.macro_steps.index(macro)
+        if macro.kind != RELEASE and macro.label in teacher.workers:
+            worker = student.worker(macro)
+            history = distill_worker(
+                config, macro, teacher.pools.get(node), teacher.workers[macro.label].policy(), worker, dcfg
+            )
+            worker.steps += history["env_steps"]
+            worker.success.extend(history["success"])
+            worker.rewards.extend([-x for x in history["loss"]])
+            student.env_steps += history["env_steps"]
+            report["macro_steps"][macro.label] = history
+            log(f"distilled {macro.label}: success per round {[round(s, 2) for s in history['success']]}")
+        edge = teacher.edges.get((node, action))
+        if edge is None or edge[0] == node:
+            break
+        node = edge[0]
+    return student, report
+
+
+def copy_trainer(trainer: HRLTrainer) -> HRLTrainer:
+    """A deep copy (for experiments that must not touch the original)."""
+    return copy.deepcopy(trainer)
