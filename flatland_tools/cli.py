@@ -1,4 +1,11 @@
-"""Command-line entry points: ``flatland-train``, ``flatland-eval``, ``flatland-play``."""
+"""Command-line entry points: ``flatland-train``, ``flatland-eval``, ``flatland-play``.
+
+``flatland-train`` starts a run (``--out``), continues one (``--resume``), starts one from another
+run's checkpoint (``--init-from RUN_DIR``: fine-tuning, e.g. on another ``--backend``) or trains the
+flat PPO baseline (``--baseline flat``). Bad input (a missing or corrupt run, flags that contradict
+the checkpoint) stops with a message naming both values and exit code 2, with nothing written.
+``flatland-eval`` lives in `flatland_tools.report.evaluate_cli`.
+"""
 
 from __future__ import annotations
 
@@ -15,20 +22,43 @@ os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
 BACKENDS = ("pymunk", "pybullet")
 INPUTS = ("vision+proprio", "vision", "state")
+PROFILES = ("smoke", "quick", "paper")
+DEFAULTS = {"backend": "pymunk", "inputs": "vision+proprio", "scene": "paper_t_tool", "seed": 0, "profile": "quick"}
+"""Defaults of the flags that default to None, so that an explicitly passed value can be told apart."""
+SETTINGS = ("backend", "inputs", "scene", "seed")
+"""Run settings a flag sets; with --resume or --init-from, an explicit one is checked or applied."""
 
 
 def _train_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="flatland-train",
-        description="Train the hierarchical agent (DDQN manager + PPO workers) and write a run directory.",
+        description=(
+            "Train the hierarchical agent (DDQN manager + PPO workers) and write a run directory. "
+            "--resume continues the run in --out; --init-from RUN_DIR starts a new run (fine-tuning, "
+            "e.g. on another --backend) from RUN_DIR's manager, novelty counts and worker networks."
+        ),
     )
-    p.add_argument("--backend", choices=BACKENDS, default="pymunk")
-    p.add_argument("--inputs", choices=INPUTS, default="vision+proprio")
-    p.add_argument("--profile", choices=("smoke", "quick", "paper"), default="quick")
-    p.add_argument("--scene", default="paper_t_tool", help="preset name or .json/.toml scene file")
-    p.add_argument("--seed", type=int, default=0)
+    src = "; with --init-from: the source run's"
+    p.add_argument("--backend", choices=BACKENDS, default=None, help=f"physics engine (default pymunk{src})")
+    p.add_argument("--inputs", choices=INPUTS, default=None, help=f"worker observations (default vision+proprio{src})")
+    p.add_argument("--profile", choices=PROFILES, default=None, help="budget preset (default quick)")
+    p.add_argument("--scene", default=None, help=f"preset name or .json/.toml scene file (default paper_t_tool{src})")
+    p.add_argument("--seed", type=int, default=None, help="default 0 (with --init-from: the source run's)")
     p.add_argument("--out", type=Path, default=None, help="run directory (default runs/<profile>-<inputs>-s<seed>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument(
+        "--init-from",
+        type=Path,
+        default=None,
+        metavar="RUN_DIR",
+        help=(
+            "start a new run from RUN_DIR's checkpoint: its config with this command's --backend, "
+            "--profile, --config, --seed and --iterations applied; manager (epsilon stays decayed), "
+            "novelty counts and worker networks carried over; start states, edges and competence "
+            "re-measured. --scene/--inputs, if given, must match RUN_DIR's (default --out "
+            "runs/<RUN_DIR name>-ft-<backend>)"
+        ),
+    )
     p.add_argument("--config", type=Path, default=None, help="JSON file of HRLConfig overrides")
     p.add_argument("--iterations", type=int, default=None, help="manager decisions (overrides the profile)")
     p.add_argument("--checkpoint-every", type=int, default=1, help="manager decisions between checkpoints")
@@ -48,85 +78,198 @@ def _fail(message: str) -> None:
     raise SystemExit(2)
 
 
+def _explicit(args: argparse.Namespace) -> dict[str, Any]:
+    """The `SETTINGS` passed on the command line (flags left at None are not)."""
+    return {k: getattr(args, k) for k in SETTINGS if getattr(args, k) is not None}
+
+
+def _setting(args: argparse.Namespace, name: str) -> Any:
+    value = getattr(args, name)
+    return DEFAULTS[name] if value is None else value
+
+
+def _default_out(args: argparse.Namespace) -> Path:
+    inputs = _setting(args, "inputs").replace("+", "_")
+    return Path("runs") / f"{_setting(args, 'profile')}-{inputs}-s{_setting(args, 'seed')}"
+
+
+def _config_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The JSON object of --config (empty without it); exit 2 if it is missing or not valid JSON."""
+    if args.config is None:
+        return {}
+    if not args.config.is_file():
+        _fail(f"--config {args.config} does not exist")
+    try:
+        overrides = json.loads(args.config.read_text())
+    except json.JSONDecodeError as exc:
+        _fail(f"--config {args.config} is not valid JSON: {exc}")
+    if not isinstance(overrides, dict):
+        _fail(f"--config {args.config} must hold a JSON object of HRLConfig fields, not {type(overrides).__name__}")
+    return overrides
+
+
+def _flag_overrides(args: argparse.Namespace, settings: dict[str, Any]) -> dict[str, Any]:
+    out = {**settings, "torch_threads": args.threads}
+    if args.iterations is not None:
+        out["iterations"] = args.iterations
+    return out
+
+
 def _resolve_config(args: argparse.Namespace) -> Any:
+    """A new run's `HRLConfig`: the profile, then --config, then the flags (defaults filled in)."""
     from flatland_tools.agents.hrl import profile_config
 
-    overrides: dict[str, Any] = {}
-    if args.config is not None:
-        if not args.config.is_file():
-            _fail(f"--config {args.config} does not exist")
-        try:
-            overrides = json.loads(args.config.read_text())
-        except json.JSONDecodeError as exc:
-            _fail(f"--config {args.config} is not valid JSON: {exc}")
-    overrides.update(
-        {
-            "backend": args.backend,
-            "inputs": args.inputs,
-            "seed": args.seed,
-            "scene": args.scene,
-            "torch_threads": args.threads,
-        }
-    )
-    if args.iterations is not None:
-        overrides["iterations"] = args.iterations
+    settings = {k: _setting(args, k) for k in SETTINGS}
     try:
-        return profile_config(args.profile, **overrides)
+        return profile_config(_setting(args, "profile"), **_config_overrides(args), **_flag_overrides(args, settings))
     except (TypeError, ValueError) as exc:
         _fail(str(exc))
+
+
+def _check_flags(args: argparse.Namespace) -> None:
+    """Exit 2 on flag combinations that make no sense, before anything is read or written."""
+    if args.init_from is not None and args.resume:
+        _fail(
+            "--init-from starts a new run and --resume continues one; pass one of them "
+            "(to continue a fine-tuned run, use --resume --out RUN_DIR)"
+        )
+    if args.init_from is not None and args.baseline is not None:
+        _fail("--init-from starts from a hierarchical run; it cannot be combined with --baseline")
 
 
 def train_main(argv: list[str] | None = None) -> None:
     """``flatland-train``: see ``--help``."""
     args = _train_parser().parse_args(argv)
+    _check_flags(args)
     import torch
 
     from flatland_tools import runs
-    from flatland_tools.agents.checkpoint import load_trainer, trainer_state_dict
-    from flatland_tools.agents.hrl import HRLTrainer
 
     torch.set_num_threads(max(1, args.threads))
-    out: Path = args.out or Path("runs") / f"{args.profile}-{args.inputs.replace('+', '_')}-s{args.seed}"
     if args.baseline == "flat":
-        _train_flat(args, out, runs)
+        _train_flat(args, args.out or _default_out(args), runs)
         return
     if args.resume:
-        try:
-            trainer = load_trainer(runs.load_checkpoint(out))
-        except (runs.RunDirError, ValueError) as exc:
-            _fail(f"cannot resume: {exc}")
-        config = trainer.config
-        config.torch_threads = args.threads
-        if args.iterations is not None:
-            config.iterations = args.iterations
+        trainer, out = _resume(args, runs)
+    elif args.init_from is not None:
+        trainer, out = _init_from(args, runs)
     else:
-        if (out / runs.CHECKPOINT).exists():
-            _fail(f"{out} already holds a run; pass --resume to continue it or choose another --out")
-        config = _resolve_config(args)
-        trainer = HRLTrainer(config)
-        out.mkdir(parents=True, exist_ok=True)
-        runs.write_json(out / runs.CONFIG, config.to_dict())
-    _run_training(trainer, config, out, args, runs, trainer_state_dict)
+        trainer, out = _new_run(args, runs)
+    _run_training(trainer, trainer.config, out, args, runs)
     if not args.no_eval:
         _evaluate_and_report(trainer, out, runs)
 
 
-def _train_flat(args: argparse.Namespace, out: Path, runs: Any) -> None:
-    from flatland_tools.agents.flat import train_flat
+def _new_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Path]:
+    from flatland_tools.agents.hrl import HRLTrainer
 
-    if (out / "flat_summary.json").exists():
-        _fail(f"{out} already holds a flat baseline run; choose another --out")
+    out: Path = args.out or _default_out(args)
+    if (out / runs.CHECKPOINT).exists():
+        _fail(f"{out} already holds a run; pass --resume to continue it or choose another --out")
+    config = _resolve_config(args)
+    trainer = HRLTrainer(config)
+    out.mkdir(parents=True, exist_ok=True)
+    runs.write_json(out / runs.CONFIG, config.to_dict())
+    return trainer, out
+
+
+def _resume(args: argparse.Namespace, runs: Any) -> tuple[Any, Path]:
+    """The trainer of the run in --out, at its last checkpoint; exit 2 if an explicit --backend,
+    --inputs, --scene or --seed differs from the checkpoint's."""
+    from flatland_tools.agents.checkpoint import load_trainer
+
+    out: Path = args.out or _default_out(args)
+    try:
+        state = runs.load_checkpoint(out)
+    except runs.RunDirError as exc:
+        _fail(f"cannot resume: {exc}")
+    trained = state.get("config", {})
+    wrong = {k: v for k, v in _explicit(args).items() if k in trained and trained[k] != v}
+    if wrong:
+        was = ", ".join(f"{k}={trained[k]}" for k in wrong)
+        asked = ", ".join(f"--{k} {v}" for k, v in wrong.items())
+        _fail(
+            f"cannot resume: the checkpoint in {out} was trained with {was} but {asked} was passed; drop the "
+            "flag(s) to resume, or start a new run (on another backend: --init-from)"
+        )
+    try:
+        trainer = load_trainer(state, f"checkpoint {out / runs.CHECKPOINT}")
+    except (ValueError, KeyError, TypeError) as exc:
+        _fail(f"cannot resume: {exc}")
+    trainer.config.torch_threads = args.threads
+    if args.iterations is not None:
+        trainer.config.iterations = args.iterations
+    return trainer, out
+
+
+def _init_from(args: argparse.Namespace, runs: Any) -> tuple[Any, Path]:
+    """A new run's trainer started from --init-from's checkpoint (see `init_trainer_from`); exit 2,
+    with nothing written, if the source is missing, corrupt, not hierarchical, or does not fit."""
+    from flatland_tools.agents.checkpoint import HRL_FORMAT, init_trainer_from, merge_config, shape_mismatch
+
+    source: Path = args.init_from
+    if not source.is_dir():
+        _fail(f"--init-from {source} does not exist (pass a flatland-train run directory)")
+    try:
+        state = runs.load_checkpoint(source)
+    except runs.RunDirError as exc:
+        _fail(f"--init-from {source}: {exc}")
+    if state.get("format") != HRL_FORMAT or not isinstance(state.get("config"), dict):
+        _fail(f"--init-from {source} holds a {state.get('format')!r} checkpoint, not a hierarchical ({HRL_FORMAT}) one")
+    trained = state["config"]
+    explicit = _explicit(args)
+    wrong = shape_mismatch(trained, explicit)
+    if wrong:
+        was = ", ".join(f"{k}={trained.get(k)}" for k in wrong)
+        asked = ", ".join(f"--{k} {explicit[k]}" for k in wrong)
+        _fail(
+            f"--init-from {source} was trained with {was} but {asked} was passed: the worker networks' input "
+            "shapes depend on the scene and inputs, so drop the flag(s) or pass the source run's value"
+        )
+    config = _fine_tune_config(args, trained, explicit, merge_config)
+    out: Path = args.out or Path("runs") / f"{source.name}-ft-{config.backend}"
+    if (out / runs.CHECKPOINT).exists():
+        _fail(f"{out} already holds a run; choose another --out (or --resume it without --init-from)")
+    try:
+        trainer = init_trainer_from(state, config, f"checkpoint {source / runs.CHECKPOINT}")
+    except (ValueError, KeyError, TypeError) as exc:
+        _fail(f"cannot start from {source}: {exc}")
+    out.mkdir(parents=True, exist_ok=True)
+    runs.write_json(out / runs.CONFIG, {**config.to_dict(), "init_from": str(source)})
+    return trainer, out
+
+
+def _fine_tune_config(args: argparse.Namespace, trained: dict[str, Any], explicit: dict[str, Any], merge: Any) -> Any:
+    """The source run's config, then --profile (if given), --config, and the explicit flags."""
+    from flatland_tools.agents.hrl import PROFILES as PROFILE_FIELDS
+
+    profile = PROFILE_FIELDS[args.profile] if args.profile is not None else {}
+    try:
+        return merge(trained, profile, _config_overrides(args), _flag_overrides(args, explicit))
+    except (TypeError, ValueError) as exc:
+        _fail(f"cannot configure the run from --init-from {args.init_from}: {exc}")
+
+
+def _train_flat(args: argparse.Namespace, out: Path, runs: Any) -> None:
+    from flatland_tools.agents.flat import flat_checkpoint, train_flat
+
+    if args.resume:
+        _fail("--resume is for hierarchical runs; a flat baseline trains in one go")
+    if (out / "flat_summary.json").exists() or (out / runs.CHECKPOINT).exists():
+        _fail(f"{out} already holds a run; choose another --out")
     config = _resolve_config(args)
     out.mkdir(parents=True, exist_ok=True)
     runs.write_json(out / runs.CONFIG, {**config.to_dict(), "baseline": "flat"})
     result = train_flat(config)
-    runs.save_checkpoint(out, {"format": "flatland_tools.flat/1", "net": result.pop("net")})
+    runs.save_checkpoint(out, flat_checkpoint(config, result.pop("net")))
     runs.write_json(out / "flat_summary.json", result)
     print(json.dumps(result, indent=2))
 
 
-def _run_training(trainer: Any, config: Any, out: Path, args: Any, runs: Any, state_dict: Any) -> None:
+def _run_training(trainer: Any, config: Any, out: Path, args: Any, runs: Any) -> None:
     from tqdm import tqdm
+
+    from flatland_tools.agents.checkpoint import trainer_state_dict as state_dict
 
     log = runs.MetricsLog(out)
     if args.resume:

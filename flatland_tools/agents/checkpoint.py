@@ -1,8 +1,15 @@
 """Checkpoints of a hierarchical run: tensors and Python primitives only, so that
-``torch.load(weights_only=True)`` reads them; world states are stored as dicts of tensors."""
+``torch.load(weights_only=True)`` reads them; world states are stored as dicts of tensors.
+
+:func:`trainer_state_dict` / :func:`load_trainer` save and resume a run exactly;
+:func:`init_trainer_from` starts a new run (e.g. on another backend) from a run's manager, novelty
+counts and worker networks. A network that does not fit the configured scene and input mode raises
+``ValueError`` naming the inputs and scene the checkpoint says it was trained with.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import torch
@@ -10,6 +17,12 @@ import torch
 from flatland_tools.agents.hrl import HRLConfig, HRLTrainer
 from flatland_tools.backends import BackendState
 from flatland_tools.world import WorldState
+
+HRL_FORMAT = "flatland_tools.hrl/1"
+"""The ``format`` key of a hierarchical run's checkpoint."""
+
+SHAPE_KEYS = ("inputs", "scene")
+"""Config fields the networks' shapes depend on: a checkpoint only fits a run with the same values."""
 
 
 def world_state_to_dict(state: WorldState) -> dict[str, Any]:
@@ -44,7 +57,7 @@ def world_state_from_dict(data: dict[str, Any]) -> WorldState:
 def trainer_state_dict(trainer: HRLTrainer) -> dict[str, Any]:
     """Everything needed to resume the run exactly where it stopped."""
     return {
-        "format": "flatland_tools.hrl/1",
+        "format": HRL_FORMAT,
         "config": trainer.config.to_dict(),
         "iteration": trainer.iteration,
         "env_steps": trainer.env_steps,
@@ -72,25 +85,78 @@ def trainer_state_dict(trainer: HRLTrainer) -> dict[str, Any]:
     }
 
 
-def load_trainer(state: dict[str, Any]) -> HRLTrainer:
-    """Rebuild an `HRLTrainer` from `trainer_state_dict` output."""
-    if state.get("format") != "flatland_tools.hrl/1":
-        raise ValueError(f"not a flatland_tools HRL checkpoint (format {state.get('format')!r})")
+def trained_with(config: Mapping[str, Any]) -> str:
+    """``inputs=X on scene=Y``: the settings a checkpoint's networks were built for."""
+    return f"inputs={config.get('inputs')} on scene={config.get('scene')}"
+
+
+def shape_mismatch(trained: Mapping[str, Any], wanted: Mapping[str, Any]) -> list[str]:
+    """The `SHAPE_KEYS` whose value in `wanted` (when given, not None) differs from `trained`'s."""
+    return [k for k in SHAPE_KEYS if wanted.get(k) is not None and wanted[k] != trained.get(k)]
+
+
+def check_format(state: Mapping[str, Any]) -> None:
+    """Raise ``ValueError`` unless `state` is a hierarchical checkpoint."""
+    if state.get("format") != HRL_FORMAT:
+        found = state.get("format")
+        raise ValueError(f"not a flatland_tools HRL checkpoint (format {found!r}, expected {HRL_FORMAT!r})")
+
+
+def load_module(
+    module: torch.nn.Module, data: Mapping[str, Any], what: str, config: Mapping[str, Any], source: str = "checkpoint"
+) -> None:
+    """``module.load_state_dict(data)``; a shape or key mismatch raises ``ValueError`` that names
+    `source` (e.g. "checkpoint runs/x/checkpoints/last.pt"), `what` (e.g. "worker network for
+    'right.hand -> crossbar.1'") and the settings of the checkpoint's `config`."""
+    try:
+        module.load_state_dict(data)
+    except RuntimeError as exc:
+        detail = " ".join(str(exc).split())
+        raise ValueError(
+            f"{source} was trained with {trained_with(config)} but its {what} does not fit that "
+            f"environment (different observation or action spaces?): {detail[:400]}"
+        ) from exc
+
+
+def _load_manager(trainer: HRLTrainer, state: Mapping[str, Any], config: Mapping[str, Any], source: str) -> None:
+    try:
+        trainer.manager.load_state_dict(state)
+    except RuntimeError as exc:
+        detail = " ".join(str(exc).split())
+        raise ValueError(
+            f"{source} was trained with {trained_with(config)} but its manager network does not fit "
+            f"that scene's macro-steps: {detail[:400]}"
+        ) from exc
+
+
+def _load_workers(
+    trainer: HRLTrainer, workers: Mapping[str, Any], config: Mapping[str, Any], source: str, records: bool
+) -> None:
+    """Worker networks + optimizers from a checkpoint; with `records`, also their training record."""
+    labels = {m.label: m for m in trainer.macro_steps}
+    for label, data in workers.items():
+        if label not in labels:
+            raise ValueError(f"{source} has a worker for {label!r}, which scene {config.get('scene')} does not have")
+        worker = trainer.worker(labels[label])
+        load_module(worker.net, data["net"], f"worker network for {label!r}", config, source)
+        worker.optimizer.load_state_dict(data["optimizer"])
+        if records:
+            worker.steps, worker.rewards = int(data["steps"]), list(data["rewards"])
+            worker.success = list(data["success"])
+
+
+def load_trainer(state: dict[str, Any], source: str = "checkpoint") -> HRLTrainer:
+    """Rebuild an `HRLTrainer` from `trainer_state_dict` output; ``ValueError`` (naming `source`, e.g.
+    "checkpoint PATH") if it is not one or its networks do not fit its scene and inputs."""
+    check_format(state)
     trainer = HRLTrainer(HRLConfig.from_dict(state["config"]))
     trainer.iteration = int(state["iteration"])
     trainer.env_steps = int(state["env_steps"])
     trainer.node = tuple(state["node"])
     trainer.depth = int(state["depth"])
-    trainer.manager.load_state_dict(state["manager"])
+    _load_manager(trainer, state["manager"], state["config"], source)
     trainer.novelty.load_state_dict(state["novelty"])
-    labels = {m.label: m for m in trainer.macro_steps}
-    for label, data in state["workers"].items():
-        if label not in labels:
-            raise ValueError(f"checkpoint has a worker for {label!r}, which this scene does not have")
-        worker = trainer.worker(labels[label])
-        worker.net.load_state_dict(data["net"])
-        worker.optimizer.load_state_dict(data["optimizer"])
-        worker.steps, worker.rewards, worker.success = int(data["steps"]), list(data["rewards"]), list(data["success"])
+    _load_workers(trainer, state["workers"], state["config"], source, records=True)
     trainer.pools = {tuple(node): [world_state_from_dict(s) for s in states] for node, states in state["pools"]}
     trainer.edges = {
         (tuple(node), int(action)): (tuple(nxt), float(rate), float(steps))
@@ -100,3 +166,42 @@ def load_trainer(state: dict[str, Any]) -> HRLTrainer:
     trainer.rng.bit_generator.state = state["rng"]
     torch.set_rng_state(state["torch_rng"])
     return trainer
+
+
+def init_trainer_from(state: dict[str, Any], config: HRLConfig, source: str = "checkpoint") -> HRLTrainer:
+    """A new run's trainer for `config` (e.g. another backend) that starts from checkpoint `state`.
+
+    Carried over: the manager (DDQN networks, optimizer, replay, step count, so epsilon stays
+    decayed), the novelty counts, and each worker's network and optimizer. Left empty, since they
+    are measured on one backend: the start-state pools, the discovered ``edges``, the workers'
+    ``competence`` and training records. Iteration and env-step counters start at 0.
+    Raises ``ValueError`` if `config`'s scene or inputs differ from the checkpoint's.
+    """
+    check_format(state)
+    trained = state["config"]
+    wrong = shape_mismatch(trained, {k: getattr(config, k) for k in SHAPE_KEYS})
+    if wrong:
+        asked = ", ".join(f"{k}={getattr(config, k)}" for k in wrong)
+        raise ValueError(f"{source} was trained with {trained_with(trained)} but the new run has {asked}")
+    trainer = HRLTrainer(config)
+    _load_manager(trainer, state["manager"], trained, source)
+    trainer.novelty.load_state_dict(state["novelty"])
+    _load_workers(trainer, state["workers"], trained, source, records=False)
+    return trainer
+
+
+def merge_config(base: Mapping[str, Any], *layers: Mapping[str, Any]) -> HRLConfig:
+    """`HRLConfig` of `base` (a ``to_dict()``) with each layer of field overrides merged in turn
+    (nested ``ppo``/``ddqn`` dicts key by key); ``ValueError``/``TypeError`` for unknown fields."""
+    data = dict(base)
+    for layer in layers:
+        data = _deep_merge(data, layer)
+    return HRLConfig.from_dict(data)
+
+
+def _deep_merge(base: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in extra.items():
+        nested = isinstance(value, Mapping) and isinstance(out.get(key), Mapping)
+        out[key] = _deep_merge(out[key], value) if nested else value
+    return out

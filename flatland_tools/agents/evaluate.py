@@ -66,7 +66,10 @@ class LearnedWorker:
 
 @dataclass
 class EvalResult:
-    """Outcome of evaluating one sequence over many episodes."""
+    """Outcome of evaluating one sequence over many episodes (steps are control steps of 0.1 s).
+
+    A flat policy's result (`flatland_tools.agents.flat.evaluate_flat`) has an empty sequence and
+    empty sub-task lists: overall success and steps only."""
 
     sequence: list[str]
     episodes: int

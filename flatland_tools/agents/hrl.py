@@ -55,7 +55,11 @@ class HRLConfig:
     iterations: int = 200
     """Manager decisions (each trains and runs one worker)."""
     worker_steps: int = 8192
-    """PPO environment steps per decision."""
+    """PPO environment steps per training chunk."""
+    max_chunks: int = 1
+    """Training chunks a decision may spend on its worker: training goes on while the worker's mean
+    training return keeps rising (and it has not reached `success_threshold`), stops after two
+    chunks without a rise. 1 = the paper's fixed budget per decision."""
     worker_max_steps: int = 300
     """Step cap of one sub-task episode (control steps of 0.1 s)."""
     k_start_states: int = 5
@@ -127,6 +131,7 @@ PROFILES: dict[str, dict[str, Any]] = {
     "quick": {
         "iterations": 120,
         "worker_steps": 8192,
+        "max_chunks": 4,
         "eval_episodes": 20,
         "ppo": _PPO_8_ENVS,
         "ddqn": {"gamma": 0.999, "eps_decay_steps": 90},
@@ -135,6 +140,7 @@ PROFILES: dict[str, dict[str, Any]] = {
     "paper": {
         "iterations": 600,
         "worker_steps": 32768,
+        "max_chunks": 4,
         "eval_episodes": 100,
         "ppo": _PPO_8_ENVS,
         "ddqn": {"gamma": 0.999, "eps_decay_steps": 450},
@@ -302,6 +308,24 @@ class HRLTrainer:
         worker.success.append(float(np.mean(success)) if success else math.nan)
         return stats
 
+    def train_worker_while_improving(self, worker: Worker, pool: list[WorldState] | None) -> int:
+        """Up to `max_chunks` chunks of `train_worker` (see `HRLConfig.max_chunks`); returns chunks run."""
+        cfg = self.config
+        best, stale = -math.inf, 0
+        for chunk in range(1, max(1, cfg.max_chunks) + 1):
+            self.train_worker(worker, pool)
+            mean_return, success = worker.rewards[-1], worker.success[-1]
+            if not math.isnan(success) and success >= cfg.success_threshold:
+                return chunk
+            margin = max(0.1, 0.05 * abs(best)) if math.isfinite(best) else 0.0
+            if not math.isnan(mean_return) and mean_return > best + margin:
+                best, stale = mean_return, 0
+            else:
+                stale += 1
+            if stale >= 2:
+                return chunk
+        return max(1, cfg.max_chunks)
+
     def step(self) -> dict[str, Any]:
         """One manager decision; returns the iteration's metrics."""
         cfg = self.config
@@ -314,7 +338,7 @@ class HRLTrainer:
         needs_training = last is None or last[1] < cfg.skip_training_above
         if macro.kind != RELEASE and needs_training and not self._already_done(macro, pool):
             worker = self.worker(macro)
-            self.train_worker(worker, pool)
+            self.train_worker_while_improving(worker, pool)
         runs = run_worker(cfg, worker, macro, pool, seed=int(self.rng.integers(2**31)))
         self.env_steps += sum(r[1] for r in runs)
         successes = [r for r in runs if r[0]]

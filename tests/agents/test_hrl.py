@@ -60,6 +60,32 @@ def test_trainer_checkpoint_round_trip(tmp_path: Path) -> None:
     assert trainer.step()["macro_step"] == restored.step()["macro_step"]
 
 
+@pytest.mark.parametrize(
+    ("returns", "successes", "chunks"),
+    [
+        ([1.0, 2.0, 3.0, 4.0, 5.0], [0.0] * 5, 4),  # still rising: the whole budget
+        ([1.0, 1.0, 1.0, 9.0], [0.0] * 4, 3),  # two chunks without a rise: stop
+        ([1.0, 2.0, 3.0], [0.1, 0.7, 0.9], 2),  # competent: stop
+    ],
+)
+def test_training_goes_on_while_the_worker_improves(
+    returns: list[float], successes: list[float], chunks: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    trainer = HRLTrainer(profile_config("smoke", inputs="state", max_chunks=4, success_threshold=0.6))
+    worker = trainer.worker(trainer.macro_steps[0])
+    feed = iter(zip(returns, successes, strict=True))
+
+    def fake_train(w: object, pool: object) -> dict:
+        r, s = next(feed)
+        worker.rewards.append(r)
+        worker.success.append(s)
+        return {}
+
+    monkeypatch.setattr(trainer, "train_worker", fake_train)
+    assert trainer.train_worker_while_improving(worker, None) == chunks
+    assert len(worker.rewards) == chunks
+
+
 def test_macro_step_names_resolve() -> None:
     cfg = profile_config("smoke")
     trainer = HRLTrainer(cfg)
