@@ -59,6 +59,21 @@ def _train_parser() -> argparse.ArgumentParser:
             "runs/<RUN_DIR name>-ft-<backend>)"
         ),
     )
+    p.add_argument(
+        "--distill-from",
+        type=Path,
+        default=None,
+        metavar="RUN_DIR",
+        help=(
+            "start a new pixel run (--inputs vision+proprio or vision) from RUN_DIR, a run trained with "
+            "--inputs state: its manager is carried over and each worker of its greedy sequence is "
+            "distilled into the paper's pixel network by DAgger (see agents/distill.py)"
+        ),
+    )
+    p.add_argument("--distill-rounds", type=int, default=5, help="DAgger rounds per worker (with --distill-from)")
+    p.add_argument(
+        "--distill-steps", type=int, default=2048, help="env steps labelled per DAgger round (with --distill-from)"
+    )
     p.add_argument("--config", type=Path, default=None, help="JSON file of HRLConfig overrides")
     p.add_argument("--iterations", type=int, default=None, help="manager decisions (overrides the profile)")
     p.add_argument("--checkpoint-every", type=int, default=1, help="manager decisions between checkpoints")
@@ -135,6 +150,12 @@ def _check_flags(args: argparse.Namespace) -> None:
         )
     if args.init_from is not None and args.baseline is not None:
         _fail("--init-from starts from a hierarchical run; it cannot be combined with --baseline")
+    if args.distill_from is not None and (args.resume or args.init_from is not None or args.baseline is not None):
+        _fail("--distill-from starts a new run; it cannot be combined with --resume, --init-from or --baseline")
+    if args.distill_from is not None and args.inputs == "state":
+        _fail("--distill-from distils into pixel workers: pass --inputs vision+proprio or --inputs vision")
+    if args.distill_rounds < 1 or args.distill_steps < 8:
+        _fail("--distill-rounds must be at least 1 and --distill-steps at least 8")
 
 
 def train_main(argv: list[str] | None = None) -> None:
@@ -149,7 +170,9 @@ def train_main(argv: list[str] | None = None) -> None:
     if args.baseline == "flat":
         _train_flat(args, args.out or _default_out(args), runs)
         return
-    if args.resume:
+    if args.distill_from is not None:
+        trainer, out = _distill_from(args, runs)
+    elif args.resume:
         trainer, out = _resume(args, runs)
     elif args.init_from is not None:
         trainer, out = _init_from(args, runs)
@@ -236,6 +259,38 @@ def _init_from(args: argparse.Namespace, runs: Any) -> tuple[Any, Path]:
         _fail(f"cannot start from {source}: {exc}")
     out.mkdir(parents=True, exist_ok=True)
     runs.write_json(out / runs.CONFIG, {**config.to_dict(), "init_from": str(source)})
+    return trainer, out
+
+
+def _distill_from(args: argparse.Namespace, runs: Any) -> tuple[Any, Path]:
+    """A pixel-input trainer distilled from --distill-from's state-input run, saved in --out."""
+    from flatland_tools.agents.checkpoint import load_trainer, trainer_state_dict
+    from flatland_tools.agents.distill import DistillConfig, distill_trainer
+
+    source: Path = args.distill_from
+    if not source.is_dir():
+        _fail(f"--distill-from {source} does not exist (pass a flatland-train run directory)")
+    try:
+        teacher = load_trainer(runs.load_checkpoint(source), f"checkpoint {source / runs.CHECKPOINT}")
+    except (runs.RunDirError, ValueError, KeyError, TypeError) as exc:
+        _fail(f"--distill-from {source}: {exc}")
+    if teacher.config.inputs != "state":
+        _fail(
+            f"--distill-from {source} was trained with inputs={teacher.config.inputs}; the teacher needs inputs=state"
+        )
+    inputs = args.inputs or "vision+proprio"
+    out: Path = args.out or Path("runs") / f"{source.name}-distilled-{inputs.replace('+', '_')}"
+    if (out / runs.CHECKPOINT).exists():
+        _fail(f"{out} already holds a run; choose another --out")
+    teacher.config.torch_threads = args.threads
+    dcfg = DistillConfig(rounds=args.distill_rounds, steps_per_round=args.distill_steps, seed=teacher.config.seed)
+    start = time.perf_counter()
+    trainer, report = distill_trainer(teacher, inputs, dcfg)
+    trainer.config.iterations = trainer.iteration  # nothing left for the manager loop to do
+    out.mkdir(parents=True, exist_ok=True)
+    runs.write_json(out / runs.CONFIG, {**trainer.config.to_dict(), "distill_from": str(source)})
+    runs.write_json(out / "distill.json", {**report, "wall_s": round(time.perf_counter() - start, 2)})
+    runs.save_checkpoint(out, trainer_state_dict(trainer))
     return trainer, out
 
 

@@ -277,3 +277,32 @@ def test_init_from_fine_tunes_on_another_backend(smoke_run: Path, tmp_path: Path
     assert state["manager"]["num_steps"] == runs.load_checkpoint(smoke_run)["manager"]["num_steps"] + 1
     assert _digest(smoke_run) == before
     train_main(["--resume", "--out", str(out), "--iterations", "1", "--no-eval"])  # the new run resumes
+
+
+def test_distill_from_a_state_run_gives_a_pixel_run(smoke_run: Path, tmp_path: Path) -> None:
+    out = tmp_path / "distilled"
+    before = _digest(smoke_run)
+    train_main(
+        [
+            *("--distill-from", str(smoke_run), "--inputs", "vision", "--out", str(out)),
+            *("--distill-rounds", "1", "--distill-steps", "16", "--no-eval"),
+        ]
+    )
+    assert _digest(smoke_run) == before
+    state = torch.load(out / runs.CHECKPOINT, weights_only=True)
+    assert state["config"]["inputs"] == "vision"
+    assert json.loads((out / runs.CONFIG).read_text())["distill_from"] == str(smoke_run)
+    report = json.loads((out / "distill.json").read_text())
+    assert set(report["macro_steps"]) <= set(state["workers"])
+    teacher = torch.load(smoke_run / runs.CHECKPOINT, weights_only=True)
+    assert state["manager"]["num_steps"] == teacher["manager"]["num_steps"]
+
+
+def test_distill_from_needs_a_state_teacher(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    with pytest.raises(SystemExit):
+        train_main(["--distill-from", str(tmp_path / "nowhere"), "--out", str(tmp_path / "x")])
+    assert "does not exist" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        train_main(["--distill-from", str(tmp_path), "--inputs", "state", "--out", str(tmp_path / "x")])
+    assert "pixel workers" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()

@@ -33,11 +33,11 @@ from flatland_tools.world import RELEASE, MacroStep, WorldState
 class DistillConfig:
     """DAgger settings (per macro-step of the teacher's greedy sequence)."""
 
-    rounds: int = 6
-    steps_per_round: int = 3072
+    rounds: int = 5
+    steps_per_round: int = 2048
     """Student-driven environment steps labelled by the teacher per round."""
     num_envs: int = 8
-    epochs: int = 3
+    epochs: int = 2
     """Passes over the aggregated data set after each round."""
     minibatch_size: int = 128
     learning_rate: float = 3e-4
@@ -110,10 +110,11 @@ def distill_worker(
         beta = dcfg.beta if round_index == 0 else 0.0
         finished: list[bool] = []
         for _ in range(dcfg.steps_per_round // dcfg.num_envs):
+            own = _act_batch(student.policy(), obs)
             for i, env in enumerate(envs):
                 label = act_greedy(teacher, teachers_view[i].observe())
                 data.add(obs[i], label)
-                action = label if rng.random() < beta else act_greedy(student.policy(), obs[i])
+                action = label if rng.random() < beta else own[i]
                 obs[i], _, terminated, truncated, info = env.step(action)
                 if terminated or truncated:
                     finished.append(bool(info["is_success"]))
@@ -134,6 +135,14 @@ def distill_worker(
         env.close()
     history["time_s"] = time.perf_counter() - start
     return history
+
+
+def _act_batch(policy: torch.nn.Module, observations: list[dict[str, np.ndarray]]) -> np.ndarray:
+    """Greedy actions (N, A) in [-1, 1] for N observations, in one forward pass."""
+    batch = {k: np.stack([o[k] for o in observations]) for k in observations[0]}
+    with torch.no_grad():
+        action, *_ = policy.get_action_and_value(obs_to_tensor(batch), deterministic=True)
+    return np.clip(action.numpy(), -1.0, 1.0)
 
 
 def distill_trainer(
