@@ -14,8 +14,8 @@ import pytest
 TUTORIALS = sorted((Path(__file__).resolve().parents[1] / "tutorials").glob("[0-9][0-9]_*.py"))
 
 
-def test_there_are_seven_tutorials() -> None:
-    assert [p.name[:2] for p in TUTORIALS] == [f"{i:02d}" for i in range(1, 8)]
+def test_there_are_eight_tutorials() -> None:
+    assert [p.name[:2] for p in TUTORIALS] == [f"{i:02d}" for i in range(1, 9)]
 
 
 @pytest.mark.parametrize("path", TUTORIALS, ids=lambda p: p.stem)
