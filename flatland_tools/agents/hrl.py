@@ -20,7 +20,8 @@ abstract state there, by rules that hold for any scene: a pair that can only tou
 (two points on one rigid body, two hands, a point and the target), a pair the magnet rule forbids
 at that node (a magnet already holds a partner), or a macro-step that already holds in every
 start state of the node (a release with an empty hand, a weld that exists).
-A worker that already succeeds at a node (``skip_training_above``) is run there, not trained.
+A worker that already succeeds at a node, wherever it learned (``skip_training_above``), is run
+there, not trained.
 """
 
 from __future__ import annotations
@@ -76,8 +77,8 @@ class HRLConfig:
     mask_macro_steps: bool = True
     """Hide the macro-steps that cannot change anything at a node (see the module docstring)."""
     skip_training_above: float = 0.8
-    """A worker whose latest k runs at a node succeeded at least this often is not trained again
-    there (its PPO budget goes to the macro-steps still being learned)."""
+    """An existing worker is first run k times at the node; if it succeeds at least this often it is
+    not trained there (its PPO budget goes to the macro-steps still being learned)."""
     goal_approach_scale: float = 5.0
     """Worker reward per metre the nearest tool magnet gains on the target in the target-to-goal
     macro-step (0 = the paper's reward, which pays only once the target moves)."""
@@ -333,14 +334,20 @@ class HRLTrainer:
         action = self.manager.act(obs, mask=self.allowed(self.node))
         macro = self.macro_steps[action]
         pool = self.pools.get(self.node)
-        last = self.edges.get((self.node, action))
         worker = self.workers.get(macro.label)
-        needs_training = last is None or last[1] < cfg.skip_training_above
-        if macro.kind != RELEASE and needs_training and not self._already_done(macro, pool):
-            worker = self.worker(macro)
-            self.train_worker_while_improving(worker, pool)
-        runs = run_worker(cfg, worker, macro, pool, seed=int(self.rng.integers(2**31)))
-        self.env_steps += sum(r[1] for r in runs)
+        runs = None
+        if worker is not None or macro.kind == RELEASE:
+            # a worker learned elsewhere (or earlier) is tried before it is trained here
+            runs = run_worker(cfg, worker, macro, pool, seed=int(self.rng.integers(2**31)))
+            self.env_steps += sum(r[1] for r in runs)
+            if macro.kind != RELEASE and np.mean([r[0] for r in runs]) < cfg.skip_training_above:
+                runs = None
+        if runs is None:
+            if not self._already_done(macro, pool):
+                worker = self.worker(macro)
+                self.train_worker_while_improving(worker, pool)
+            runs = run_worker(cfg, worker, macro, pool, seed=int(self.rng.integers(2**31)))
+            self.env_steps += sum(r[1] for r in runs)
         successes = [r for r in runs if r[0]]
         rate = len(successes) / len(runs)
         steps = float(np.mean([r[1] for r in successes])) if successes else float(cfg.worker_max_steps)
