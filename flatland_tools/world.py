@@ -279,6 +279,25 @@ class World:
             return True
         return self._weld_allowed(key, *self._occupancy(self._connections))
 
+    def carried_by_arms(self, name: str) -> bool:
+        """Whether salient point `name` moves with an arm: a hand, or a magnet of a tool welded to a
+        hand directly or through other tools."""
+        site = self.sites[self.site_index[name]] if name in self.site_index else None
+        if site is None:
+            return False
+        if site.kind == layout.HAND:
+            return True
+        welds = [self._owners(c) for c in self._connections]
+        carried = {arm.name for arm in self.spec.arms}
+        grew = True
+        while grew:  # whatever is welded to something carried is carried too
+            grew = False
+            for owners in welds:
+                if owners & carried and not owners <= carried:
+                    carried |= owners
+                    grew = True
+        return site.owner in carried
+
     def tool_to_target_distance(self) -> float:
         """Distance from the target centre to the nearest tool magnet, metres (inf without tools)."""
         if len(self._tool_sites) == 0:

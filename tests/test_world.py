@@ -140,3 +140,11 @@ def test_which_macro_steps_could_change_the_abstract_state(world: World) -> None
     assert not could(MacroStep(PAIR, "left.hand", "crossbar.0"))  # the hand is busy
     assert not could(MacroStep(PAIR, "stem.0", "crossbar.1"))  # stem.0 is busy
     assert could(MacroStep(PAIR, "stem.1", "crossbar.1"))
+
+
+def test_carried_by_arms_follows_welds(world: World) -> None:
+    assert world.carried_by_arms("left.hand") and not world.carried_by_arms("stem.1")
+    place_tool_on_hand(world, "stem", -0.5, "left")
+    world.step(np.zeros(6))
+    assert world.carried_by_arms("stem.1") and not world.carried_by_arms("crossbar.1")
+    assert not world.carried_by_arms("target")

@@ -19,7 +19,8 @@ to the manager at every node, except (with ``mask_macro_steps``) those that cann
 abstract state there, by rules that hold for any scene: a pair that can only touch, never weld
 (two points on one rigid body, two hands, a point and the target), a pair the magnet rule forbids
 at that node (a magnet already holds a partner), or a macro-step that already holds in every
-start state of the node (a release with an empty hand, a weld that exists).
+start state of the node (a release with an empty hand, a weld that exists); and, with
+``mask_uncarried_pairs``, a pair of two points that no arm carries (two loose tools).
 A worker that already succeeds at a node, wherever it learned (``skip_training_above``), is run
 there, not trained.
 """
@@ -40,7 +41,7 @@ from flatland_tools.agents.ddqn import DDQNAgent, DDQNConfig
 from flatland_tools.agents.networks import MLPActorCritic, WorkerNet
 from flatland_tools.agents.ppo import PPOConfig, make_vec_env, train_ppo
 from flatland_tools.envs import FrameStackImage, SubtaskEnv
-from flatland_tools.world import RELEASE, MacroStep, World, WorldState
+from flatland_tools.world import PAIR, RELEASE, MacroStep, World, WorldState
 
 Node = tuple[int, ...]
 
@@ -76,6 +77,9 @@ class HRLConfig:
     goal_reward: float = 10.0
     mask_macro_steps: bool = True
     """Hide the macro-steps that cannot change anything at a node (see the module docstring)."""
+    mask_uncarried_pairs: bool = True
+    """Also hide pairs of two points that no arm carries (two loose tools): a worker moves things
+    with its arms, so it could only push one loose tool onto another."""
     skip_training_above: float = 0.8
     """An existing worker is first run k times at the node; if it succeeds at least this often it is
     not trained there (its PPO budget goes to the macro-steps still being learned)."""
@@ -417,6 +421,8 @@ class HRLTrainer:
                         states = [world.get_state()]
                     for i, macro in enumerate(self.macro_steps):
                         mask[i] = _could_change_in_any(world, macro, states) and not _holds_in_all(world, macro, states)
+                        if self.config.mask_uncarried_pairs and macro.kind == PAIR:
+                            mask[i] &= _carried_in_any(world, macro, states)
                 finally:
                     world.close()
                 if not mask.any():
@@ -463,6 +469,15 @@ def _could_change_in_any(world: World, macro: MacroStep, states: list[WorldState
     for state in states:
         world.set_state(state)
         if world.could_change_abstract_state(macro):
+            return True
+    return False
+
+
+def _carried_in_any(world: World, macro: MacroStep, states: list[WorldState]) -> bool:
+    """Whether one of the pair's points moves with an arm in at least one of `states`."""
+    for state in states:
+        world.set_state(state)
+        if world.carried_by_arms(macro.a) or world.carried_by_arms(macro.b):
             return True
     return False
 
