@@ -371,7 +371,7 @@ def _evaluate_and_report(trainer: Any, out: Path, runs: Any) -> None:
     from flatland_tools.agents.evaluate import LearnedWorker, evaluate_sequence
 
     sequence = trainer.greedy_sequence()
-    worker = LearnedWorker(trainer.workers, trainer.config.frame_stack)
+    worker = LearnedWorker(trainer.workers, trainer.config.frame_stack, trainer.worker_key)
     result = evaluate_sequence(trainer.config, sequence, worker, trainer.config.eval_episodes, seed=10_000)
     runs.write_json(out / "eval.json", result.to_dict())
     print(f"evaluation over {result.episodes} episodes: overall success {result.overall_success:.0%}")

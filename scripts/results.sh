@@ -8,13 +8,14 @@
 # NAME (also read from the environment):
 #   RUNS_VP   hierarchical runs, vision+proprio, trained on pymunk (default runs/quick-vision_proprio-s{0,1,2})
 #   RUNS_V    hierarchical runs, vision only, trained on pymunk    (default runs/quick-vision-s{0,1,2})
+#   RUNS_S    hierarchical runs, state input (the distillation teachers) (default runs/quick-state-s{1,2})
 #   FLAT_RUN  flat PPO baseline run (flatland-train --baseline flat) (default runs/flat-quick-vision_proprio-s0)
 #   FT_RUN    a run fine-tuned on PyBullet (flatland-train --backend pybullet --init-from RUN)
 #             (default runs/quick-vision_proprio-s0-ft-pybullet)
 #   EPISODES  evaluation episodes per agent (default 100)
 #
 # Evaluations (docs/eval/<name>/):
-#   pymunk                        RUNS_VP RUNS_V + FLAT_RUN on pymunk, with the oracle and random rows
+#   pymunk                        RUNS_VP RUNS_V RUNS_S + FLAT_RUN on pymunk, with the oracle and random rows
 #   pybullet-zero-shot-schematic  the same runs on pybullet, schematic camera (zero-shot transfer)
 #   pybullet-zero-shot-native     the same runs on pybullet, PyBullet's own camera
 #   pybullet-finetuned            FT_RUN on pybullet
@@ -25,15 +26,16 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-usage="pass NAME=VALUE with NAME one of RUNS_VP RUNS_V FLAT_RUN FT_RUN EPISODES"
+usage="pass NAME=VALUE with NAME one of RUNS_VP RUNS_V RUNS_S FLAT_RUN FT_RUN EPISODES"
 for arg in "$@"; do
   case "$arg" in
-    RUNS_VP=* | RUNS_V=* | FLAT_RUN=* | FT_RUN=* | EPISODES=*) export "${arg?}" ;;
+    RUNS_VP=* | RUNS_V=* | RUNS_S=* | FLAT_RUN=* | FT_RUN=* | EPISODES=*) export "${arg?}" ;;
     *) echo "error: unknown argument '$arg'; $usage" >&2; exit 2 ;;
   esac
 done
 RUNS_VP=${RUNS_VP-runs/quick-vision_proprio-s0 runs/quick-vision_proprio-s1 runs/quick-vision_proprio-s2}
 RUNS_V=${RUNS_V-runs/quick-vision-s0 runs/quick-vision-s1 runs/quick-vision-s2}
+RUNS_S=${RUNS_S-runs/quick-state-s1 runs/quick-state-s2}
 FLAT_RUN=${FLAT_RUN-runs/flat-quick-vision_proprio-s0}
 FT_RUN=${FT_RUN-runs/quick-vision_proprio-s0-ft-pybullet}
 EPISODES=${EPISODES:-100}
@@ -84,7 +86,7 @@ evaluate() {
 # word splitting of the run lists is intended (space-separated paths)
 # shellcheck disable=SC2086
 # (flatland-eval tells flat-baseline runs from hierarchical ones by their checkpoint)
-mapfile -t trained < <(existing $RUNS_VP $RUNS_V $FLAT_RUN)
+mapfile -t trained < <(existing $RUNS_VP $RUNS_V $RUNS_S $FLAT_RUN)
 mapfile -t finetuned < <(existing $FT_RUN)
 
 evaluate pymunk "${trained[@]}" -- --backend pymunk

@@ -134,10 +134,11 @@ def _load_workers(
 ) -> None:
     """Worker networks + optimizers from a checkpoint; with `records`, also their training record."""
     labels = {m.label: m for m in trainer.macro_steps}
-    for label, data in workers.items():
+    for key, data in workers.items():
+        label, _, bits = key.partition(" @ ")  # node-specific workers: "target -> goal @ 0100..."
         if label not in labels:
             raise ValueError(f"{source} has a worker for {label!r}, which scene {config.get('scene')} does not have")
-        worker = trainer.worker(labels[label])
+        worker = trainer.worker(labels[label], tuple(int(b) for b in bits) if bits else None)
         load_module(worker.net, data["net"], f"worker network for {label!r}", config, source)
         worker.optimizer.load_state_dict(data["optimizer"])
         if records:

@@ -170,16 +170,16 @@ def distill_trainer(
     node: Node = teacher.root
     for macro in teacher.greedy_sequence():
         action = teacher.macro_steps.index(macro)
-        if macro.kind != RELEASE and macro.label in teacher.workers:
-            worker = student.worker(macro)
-            history = distill_worker(
-                config, macro, teacher.pools.get(node), teacher.workers[macro.label].policy(), worker, dcfg
-            )
+        key = teacher.worker_key(macro, node)
+        if macro.kind != RELEASE and key in teacher.workers:
+            worker = student.worker(macro, node)
+            teacher_policy = teacher.workers[key].policy()
+            history = distill_worker(config, macro, teacher.pools.get(node), teacher_policy, worker, dcfg)
             worker.steps += history["env_steps"]
             worker.success.extend(history["success"])
             worker.rewards.extend([-x for x in history["loss"]])
             student.env_steps += history["env_steps"]
-            report["macro_steps"][macro.label] = history
+            report["macro_steps"][key] = history
             log(f"distilled {macro.label}: success per round {[round(s, 2) for s in history['success']]}")
         edge = teacher.edges.get((node, action))
         if edge is None or edge[0] == node:

@@ -40,14 +40,16 @@ def subtask_groups(sequence: list[MacroStep]) -> list[list[int]]:
 class LearnedWorker:
     """A `WorkerPolicy` that runs the learned network of each macro-step on stacked frames."""
 
-    def __init__(self, workers: dict[str, Worker], frame_stack: int) -> None:
+    def __init__(self, workers: dict[str, Worker], frame_stack: int, key: Any = None) -> None:
+        """`key(macro, abstract state) -> str` finds a macro-step's worker (default: its label)."""
         self.workers = workers
+        self.key = key or (lambda step, node: step.label)
         self.frame_stack = frame_stack
         self._frames: deque[np.ndarray] = deque(maxlen=frame_stack)
         self._policy: Any = None
 
     def begin(self, world: World, step: MacroStep) -> None:
-        worker = self.workers.get(step.label)
+        worker = self.workers.get(self.key(step, world.abstract_state()))
         self._policy = worker.policy() if worker is not None else None
         self._frames.clear()
 

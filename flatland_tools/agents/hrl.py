@@ -41,7 +41,7 @@ from flatland_tools.agents.ddqn import DDQNAgent, DDQNConfig
 from flatland_tools.agents.networks import MLPActorCritic, WorkerNet
 from flatland_tools.agents.ppo import PPOConfig, make_vec_env, train_ppo
 from flatland_tools.envs import FrameStackImage, SubtaskEnv
-from flatland_tools.world import PAIR, RELEASE, MacroStep, World, WorldState
+from flatland_tools.world import GOAL, PAIR, RELEASE, MacroStep, World, WorldState
 
 Node = tuple[int, ...]
 
@@ -83,6 +83,10 @@ class HRLConfig:
     skip_training_above: float = 0.8
     """An existing worker is first run k times at the node; if it succeeds at least this often it is
     not trained there (its PPO budget goes to the macro-steps still being learned)."""
+    node_specific_goal_workers: bool = False
+    """One target-to-goal worker per abstract state (the tool built there) instead of one for all:
+    dragging with a T and with an L are different skills, and training one network at every node
+    would make each tool's practice disturb the others'."""
     goal_approach_scale: float = 5.0
     """Worker reward per metre the nearest tool magnet gains on the target in the target-to-goal
     macro-step (0 = the paper's reward, which pays only once the target moves)."""
@@ -137,6 +141,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         "iterations": 120,
         "worker_steps": 8192,
         "max_chunks": 4,
+        "node_specific_goal_workers": True,
         "eval_episodes": 20,
         "ppo": _PPO_8_ENVS,
         "ddqn": {"gamma": 0.999, "eps_decay_steps": 90},
@@ -146,6 +151,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         "iterations": 600,
         "worker_steps": 32768,
         "max_chunks": 4,
+        "node_specific_goal_workers": True,
         "eval_episodes": 100,
         "ppo": _PPO_8_ENVS,
         "ddqn": {"gamma": 0.999, "eps_decay_steps": 450},
@@ -290,15 +296,24 @@ class HRLTrainer:
         self.env_steps = 0
         self.rng = np.random.default_rng(config.seed)
 
-    def worker(self, macro: MacroStep) -> Worker:
-        if macro.label not in self.workers:
+    def worker_key(self, macro: MacroStep, node: Node | None) -> str:
+        """The key of `macro`'s worker in `workers`: its label, plus ``" @ <node bits>"`` for a
+        target-to-goal worker when `node_specific_goal_workers` is set."""
+        if self.config.node_specific_goal_workers and macro.kind == GOAL and node is not None:
+            return f"{macro.label} @ {''.join(map(str, node))}"
+        return macro.label
+
+    def worker(self, macro: MacroStep, node: Node | None = None) -> Worker:
+        """`macro`'s worker (for `node`, see `worker_key`), created on first use."""
+        key = self.worker_key(macro, node)
+        if key not in self.workers:
             env = make_subtask_env(self.config, macro, None)
             net = make_worker_net(self.config, env)
             env.close()
             cfg = self.config.ppo
             optimizer = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate, eps=cfg.adam_eps)
-            self.workers[macro.label] = Worker(macro, net, optimizer)
-        return self.workers[macro.label]
+            self.workers[key] = Worker(macro, net, optimizer)
+        return self.workers[key]
 
     def train_worker(self, worker: Worker, pool: list[WorldState] | None) -> dict[str, Any]:
         cfg = self.config
@@ -338,7 +353,7 @@ class HRLTrainer:
         action = self.manager.act(obs, mask=self.allowed(self.node))
         macro = self.macro_steps[action]
         pool = self.pools.get(self.node)
-        worker = self.workers.get(macro.label)
+        worker = self.workers.get(self.worker_key(macro, self.node))
         runs = None
         if worker is not None or macro.kind == RELEASE:
             # a worker learned elsewhere (or earlier) is tried before it is trained here
@@ -348,7 +363,7 @@ class HRLTrainer:
                 runs = None
         if runs is None:
             if not self._already_done(macro, pool):
-                worker = self.worker(macro)
+                worker = self.worker(macro, self.node)
                 self.train_worker_while_improving(worker, pool)
             runs = run_worker(cfg, worker, macro, pool, seed=int(self.rng.integers(2**31)))
             self.env_steps += sum(r[1] for r in runs)

@@ -183,7 +183,7 @@ def _evaluate_hierarchical(run: LoadedRun, args: argparse.Namespace) -> dict[str
 
     trainer = run.trainer
     sequence = trainer.greedy_sequence()
-    worker = LearnedWorker(trainer.workers, trainer.config.frame_stack)
+    worker = LearnedWorker(trainer.workers, trainer.config.frame_stack, trainer.worker_key)
     result = evaluate_sequence(trainer.config, sequence, worker, args.episodes, args.seed, args.backend, args.camera)
     print(f"{run.path}: {' | '.join(result.sequence)} -> overall {result.overall_success:.0%}")
     return result.to_dict()
@@ -254,9 +254,10 @@ def _write_curves(hierarchical: list[LoadedRun], out: Path) -> None:
 
     curves: dict[str, list[float]] = {}
     for run in hierarchical:
-        for macro in run.trainer.greedy_sequence():
-            if macro.label in run.trainer.workers:
-                curves[f"{run.path.name}: {macro.label}"] = run.trainer.workers[macro.label].rewards
+        labels = {m.label for m in run.trainer.greedy_sequence()}
+        for key, worker in run.trainer.workers.items():
+            if worker.macro.label in labels:
+                curves[f"{run.path.name}: {key}"] = worker.rewards
     reward_curves(curves, out / "fig4_rewards.png", "worker reward per sub-task")
 
 
@@ -279,7 +280,7 @@ def _write_episode_media(trainer: Any, row: dict[str, Any], args: argparse.Names
             frames.append(renderer.render(env.world.body_poses()))
             return lambda: frames.append(renderer.render(env.world.body_poses()))
 
-        worker = LearnedWorker(trainer.workers, trainer.config.frame_stack)
+        worker = LearnedWorker(trainer.workers, trainer.config.frame_stack, trainer.worker_key)
         sequence = trainer.greedy_sequence()
         evaluate_sequence(trainer.config, sequence, worker, 1, seeds[0], args.backend, args.camera, factory)
         write_png(film_strip(frames, count=8, columns=4), out / f"fig5_{kind}_strip.png")
