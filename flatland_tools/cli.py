@@ -66,7 +66,7 @@ def _train_parser() -> argparse.ArgumentParser:
         metavar="RUN_DIR",
         help=(
             "start a new pixel run (--inputs vision+proprio or vision) from RUN_DIR, a run trained with "
-            "--inputs state: its manager is carried over and each worker of its greedy sequence is "
+            "--inputs state: its manager is carried over and each worker of its sequence is "
             "distilled into the paper's pixel network by DAgger (see agents/distill.py)"
         ),
     )
@@ -79,6 +79,16 @@ def _train_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint-every", type=int, default=1, help="manager decisions between checkpoints")
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on 2 shared cores)")
     p.add_argument("--no-eval", action="store_true", help="skip the evaluation at the end")
+    p.add_argument(
+        "--polish",
+        type=int,
+        default=0,
+        metavar="ROUNDS",
+        help=(
+            "after the decisions, follow the plan through the discovered transitions ROUNDS times, "
+            "training the workers that fail along it (forced decisions, logged like the others)"
+        ),
+    )
     p.add_argument(
         "--baseline",
         choices=("flat",),
@@ -333,17 +343,23 @@ def _run_training(trainer: Any, config: Any, out: Path, args: Any, runs: Any) ->
     wall_before = float(runs.read_json(out / runs.SUMMARY)["wall_s"]) if (out / runs.SUMMARY).exists() else 0.0
     rates: dict[str, float] = {}
     bar = tqdm(total=config.iterations, initial=trainer.iteration, desc="manager", unit="decision", dynamic_ncols=True)
+
+    def record(metrics: dict[str, Any]) -> None:
+        metrics["wall_s"] = round(wall_before + time.perf_counter() - start, 2)
+        log.write(metrics)
+        rates[metrics["macro_step"]] = metrics["worker_success"]
+        best = sorted(rates.items(), key=lambda kv: -kv[1])[:3]
+        bar.set_postfix_str(" ".join(f"{k}:{v:.0%}" for k, v in best) + f" steps={trainer.env_steps}")
+        bar.update(1)
+        if trainer.iteration % max(1, args.checkpoint_every) == 0 or trainer.iteration == config.iterations:
+            runs.save_checkpoint(out, state_dict(trainer))
+
     try:
         while trainer.iteration < config.iterations:
-            metrics = trainer.step()
-            metrics["wall_s"] = round(wall_before + time.perf_counter() - start, 2)
-            log.write(metrics)
-            rates[metrics["macro_step"]] = metrics["worker_success"]
-            best = sorted(rates.items(), key=lambda kv: -kv[1])[:3]
-            bar.set_postfix_str(" ".join(f"{k}:{v:.0%}" for k, v in best) + f" steps={trainer.env_steps}")
-            bar.update(1)
-            if trainer.iteration % max(1, args.checkpoint_every) == 0 or trainer.iteration == config.iterations:
-                runs.save_checkpoint(out, state_dict(trainer))
+            record(trainer.step())
+        if args.polish:
+            trainer.polish(args.polish, record)
+            runs.save_checkpoint(out, state_dict(trainer))
     except KeyboardInterrupt:
         runs.save_checkpoint(out, state_dict(trainer))
         print(f"\ninterrupted: checkpoint saved at iteration {trainer.iteration}; resume with --resume")
@@ -351,8 +367,16 @@ def _run_training(trainer: Any, config: Any, out: Path, args: Any, runs: Any) ->
     finally:
         bar.close()
         log.close()
-    sequence = [m.label for m in trainer.greedy_sequence()]
-    runs.write_json(out / runs.SEQUENCE, {"sequence": sequence})
+    sequence = [m.label for m in trainer.sequence()]
+    planned = trainer.planned_sequence()
+    runs.write_json(
+        out / runs.SEQUENCE,
+        {
+            "sequence": sequence,
+            "manager_greedy": [m.label for m in trainer.greedy_sequence()],
+            "planned": [m.label for m in planned] if planned else None,
+        },
+    )
     runs.write_json(
         out / runs.SUMMARY,
         {
@@ -370,7 +394,7 @@ def _run_training(trainer: Any, config: Any, out: Path, args: Any, runs: Any) ->
 def _evaluate_and_report(trainer: Any, out: Path, runs: Any) -> None:
     from flatland_tools.agents.evaluate import LearnedWorker, evaluate_sequence
 
-    sequence = trainer.greedy_sequence()
+    sequence = trainer.sequence()
     worker = LearnedWorker(trainer.workers, trainer.config.frame_stack, trainer.worker_key)
     result = evaluate_sequence(trainer.config, sequence, worker, trainer.config.eval_episodes, seed=10_000)
     runs.write_json(out / "eval.json", result.to_dict())

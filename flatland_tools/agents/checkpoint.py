@@ -77,6 +77,7 @@ def trainer_state_dict(trainer: HRLTrainer) -> dict[str, Any]:
         },
         "pools": [[list(node), [world_state_to_dict(s) for s in states]] for node, states in trainer.pools.items()],
         "competence": [[list(node), action, c] for (node, action), c in trainer.competence.items()],
+        "reached": [[list(node), action, list(nxt), rate] for (node, action), (nxt, rate) in trainer.reached.items()],
         "edges": [
             [list(node), action, list(nxt), rate, steps] for (node, action), (nxt, rate, steps) in trainer.edges.items()
         ],
@@ -164,6 +165,10 @@ def load_trainer(state: dict[str, Any], source: str = "checkpoint") -> HRLTraine
         for node, action, nxt, rate, steps in state["edges"]
     }
     trainer.competence = {(tuple(n), int(a)): float(c) for n, a, c in state.get("competence", [])}
+    if "reached" in state:
+        trainer.reached = {(tuple(n), int(a)): (tuple(x), float(r)) for n, a, x, r in state["reached"]}
+    else:  # checkpoints from before `reached`: the edges whose latest attempt moved on
+        trainer.reached = {k: (nxt, rate) for k, (nxt, rate, _) in trainer.edges.items() if nxt != k[0]}
     trainer.rng.bit_generator.state = state["rng"]
     torch.set_rng_state(state["torch_rng"])
     return trainer

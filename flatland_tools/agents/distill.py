@@ -150,7 +150,7 @@ def distill_trainer(
 ) -> tuple[HRLTrainer, dict[str, Any]]:
     """A pixel-input `HRLTrainer` with the teacher's manager and distilled workers.
 
-    Walks the teacher's greedy macro-step sequence from the root; for each macro-step it distils
+    Walks the teacher's macro-step sequence (`HRLTrainer.sequence`) from the root; for each macro-step it distils
     the teacher's worker into a fresh pixel network on that node's start states.
     """
     if teacher.config.inputs != "state":
@@ -164,11 +164,12 @@ def distill_trainer(
     student.novelty.load_state_dict(teacher.novelty.state_dict())
     student.pools = {node: [s.copy() for s in states] for node, states in teacher.pools.items()}
     student.edges = dict(teacher.edges)
+    student.reached = dict(teacher.reached)
     student.competence = dict(teacher.competence)
     student.iteration, student.env_steps = teacher.iteration, teacher.env_steps
     report: dict[str, Any] = {"config": dcfg.to_dict(), "macro_steps": {}}
     node: Node = teacher.root
-    for macro in teacher.greedy_sequence():
+    for macro in teacher.sequence():
         action = teacher.macro_steps.index(macro)
         key = teacher.worker_key(macro, node)
         if macro.kind != RELEASE and key in teacher.workers:
@@ -181,10 +182,10 @@ def distill_trainer(
             student.env_steps += history["env_steps"]
             report["macro_steps"][key] = history
             log(f"distilled {macro.label}: success per round {[round(s, 2) for s in history['success']]}")
-        edge = teacher.edges.get((node, action))
-        if edge is None or edge[0] == node:
+        reached = teacher.reached.get((node, action))
+        if reached is None or reached[0] == node:
             break
-        node = edge[0]
+        node = reached[0]
     return student, report
 
 

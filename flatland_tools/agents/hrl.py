@@ -27,6 +27,7 @@ there, not trained.
 
 from __future__ import annotations
 
+import heapq
 import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields
@@ -289,6 +290,8 @@ class HRLTrainer:
         self.edges: dict[tuple[Node, int], tuple[Node, float, float]] = {}
         """(node, macro index) -> (next node, success rate, mean steps) of the latest attempt."""
         self.competence: dict[tuple[Node, int], float] = {}
+        self.reached: dict[tuple[Node, int], tuple[Node, float]] = {}
+        """(node, macro index) -> (the node it led to when it worked, latest success rate there)."""
         self._masks: dict[Node, np.ndarray] = {}
         self.node = self.root
         self.depth = 0
@@ -346,11 +349,13 @@ class HRLTrainer:
                 return chunk
         return max(1, cfg.max_chunks)
 
-    def step(self) -> dict[str, Any]:
-        """One manager decision; returns the iteration's metrics."""
+    def step(self, action: int | None = None) -> dict[str, Any]:
+        """One manager decision (`action`: a forced one instead of the manager's); returns the
+        iteration's metrics."""
         cfg = self.config
         obs = np.asarray(self.node, np.float32)
-        action = self.manager.act(obs, mask=self.allowed(self.node))
+        if action is None:
+            action = self.manager.act(obs, mask=self.allowed(self.node))
         macro = self.macro_steps[action]
         pool = self.pools.get(self.node)
         worker = self.workers.get(self.worker_key(macro, self.node))
@@ -391,6 +396,10 @@ class HRLTrainer:
         reward += cfg.progress_scale * progress if macro.kind != RELEASE else 0.0
         reward -= cfg.decision_cost
         self.edges[(self.node, action)] = (next_node, rate, steps)
+        if moved:
+            self.reached[(self.node, action)] = (next_node, rate)
+        elif (self.node, action) in self.reached:  # keep where it led, note how reliable it is now
+            self.reached[(self.node, action)] = (self.reached[(self.node, action)][0], rate)
         self.manager.observe(
             obs, action, reward, np.asarray(next_node, np.float32), goal, max(1, round(steps)), self.allowed(next_node)
         )
@@ -454,6 +463,50 @@ class HRLTrainer:
             return _holds_in_all(world, macro, pool)
         finally:
             world.close()
+
+    def planned_sequence(self) -> list[MacroStep] | None:
+        """The most reliable path from the root to a goal node through the transitions the workers
+        achieved (`reached`; cost ``-log(success rate)`` per macro-step), or None if no goal node
+        has been reached. A plan over the agent's own discovered model, not over the true one."""
+        graph: dict[Node, list[tuple[int, Node, float]]] = {}
+        for (node, action), (nxt, rate) in self.reached.items():
+            graph.setdefault(node, []).append((action, nxt, rate))
+        best = {self.root: 0.0}
+        heap: list[tuple[float, int, Node, list[int]]] = [(0.0, 0, self.root, [])]
+        pushed = 0
+        while heap:
+            cost, _, node, path = heapq.heappop(heap)
+            if node[-1]:
+                return [self.macro_steps[a] for a in path]
+            if cost > best.get(node, math.inf):
+                continue
+            for action, nxt, rate in graph.get(node, []):
+                new = cost - math.log(max(rate, 1e-6)) + 1e-3  # + a little per step: shorter wins ties
+                if new < best.get(nxt, math.inf):
+                    best[nxt] = new
+                    pushed += 1
+                    heapq.heappush(heap, (new, pushed, nxt, [*path, action]))
+        return None
+
+    def sequence(self) -> list[MacroStep]:
+        """The sequence to run: the planned one if a goal was reached, else the manager's greedy one."""
+        return self.planned_sequence() or self.greedy_sequence()
+
+    def polish(self, rounds: int, callback: Callable[[dict[str, Any]], None] | None = None) -> None:
+        """Follow the planned sequence from the root `rounds` times with forced decisions: workers
+        that fail along it are trained there, and each node's start states are refreshed."""
+        for _ in range(rounds):
+            plan = self.planned_sequence()
+            if plan is None:
+                return
+            self.node, self.depth = self.root, 0
+            for macro in plan:
+                metrics = self.step(action=self.macro_steps.index(macro))
+                if callback is not None:
+                    callback(metrics)
+                if metrics["worker_success"] < self.config.success_threshold or metrics["goal"]:
+                    break
+            self.node, self.depth = self.root, 0
 
     def greedy_sequence(self) -> list[MacroStep]:
         """The manager's greedy plan from the root, following the transitions it has seen."""

@@ -3,8 +3,9 @@
 Reads each run's checkpoint (never writes into a run directory) and evaluates it on the same seeded
 layouts (``--seed`` + episode index), backend and camera:
 
-* a hierarchical run (``flatland-train``): the manager's greedy macro-step sequence with the
-  learned workers; one column per run, and, when several runs share an input mode, one column
+* a hierarchical run (``flatland-train``): the run's macro-step sequence (`HRLTrainer.sequence`:
+  the plan through the discovered transitions, else the manager's greedy one) with the learned
+  workers; one column per run, and, when several runs share an input mode, one column
   ``ours, MODE (N seeds)`` of mean ± std across them (``--no-per-run`` shows only those);
 * a flat-baseline run (``flatland-train --baseline flat``, given as RUN_DIR or ``--baseline-run``):
   the flat PPO policy greedily on the whole task (ToolEnv, 4000 control steps at most), a
@@ -182,7 +183,7 @@ def _evaluate_hierarchical(run: LoadedRun, args: argparse.Namespace) -> dict[str
     from flatland_tools.agents.evaluate import LearnedWorker, evaluate_sequence
 
     trainer = run.trainer
-    sequence = trainer.greedy_sequence()
+    sequence = trainer.sequence()
     worker = LearnedWorker(trainer.workers, trainer.config.frame_stack, trainer.worker_key)
     result = evaluate_sequence(trainer.config, sequence, worker, args.episodes, args.seed, args.backend, args.camera)
     print(f"{run.path}: {' | '.join(result.sequence)} -> overall {result.overall_success:.0%}")
@@ -254,7 +255,7 @@ def _write_curves(hierarchical: list[LoadedRun], out: Path) -> None:
 
     curves: dict[str, list[float]] = {}
     for run in hierarchical:
-        labels = {m.label for m in run.trainer.greedy_sequence()}
+        labels = {m.label for m in run.trainer.sequence()}
         for key, worker in run.trainer.workers.items():
             if worker.macro.label in labels:
                 curves[f"{run.path.name}: {key}"] = worker.rewards
@@ -281,7 +282,7 @@ def _write_episode_media(trainer: Any, row: dict[str, Any], args: argparse.Names
             return lambda: frames.append(renderer.render(env.world.body_poses()))
 
         worker = LearnedWorker(trainer.workers, trainer.config.frame_stack, trainer.worker_key)
-        sequence = trainer.greedy_sequence()
+        sequence = trainer.sequence()
         evaluate_sequence(trainer.config, sequence, worker, 1, seeds[0], args.backend, args.camera, factory)
         write_png(film_strip(frames, count=8, columns=4), out / f"fig5_{kind}_strip.png")
         write_animation(frames[::2], out / f"episode_{kind}.gif", fps=10)

@@ -150,3 +150,22 @@ def test_flat_baseline_uses_the_same_budget(tmp_path: Path) -> None:
     assert 0.0 <= summary["eval_success"] <= 1.0
     state = torch.load(out / runs.CHECKPOINT, weights_only=True)
     assert state["format"] == "flatland_tools.flat/1"
+
+
+def test_plan_follows_the_most_reliable_reached_transitions() -> None:
+    trainer = HRLTrainer(profile_config("smoke", inputs="state"))
+    root = trainer.root
+    a, b, goal = (root[0] ^ 1, *root[1:]), (root[0], root[1] ^ 1, *root[2:]), (*root[:-1], 1)
+    assert trainer.planned_sequence() is None
+    trainer.reached = {
+        (root, 0): (a, 1.0),
+        (a, 3): (goal, 0.2),  # short but unreliable
+        (root, 1): (b, 0.9),
+        (b, 2): (a, 0.9),
+        (a, 4): (goal, 0.9),
+    }
+    steps = trainer.macro_steps
+    assert trainer.planned_sequence() == [steps[0], steps[4]]
+    trainer.reached[(root, 0)] = (a, 0.5)  # now root -> b -> a is the safer way to a
+    assert trainer.planned_sequence() == [steps[1], steps[2], steps[4]]
+    assert trainer.sequence() == trainer.planned_sequence()
