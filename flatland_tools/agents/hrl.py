@@ -381,7 +381,7 @@ class HRLTrainer:
             for _, _, state, node, _ in successes:
                 ends.setdefault(node, []).append(state)
             next_node = max(ends, key=lambda n: len(ends[n]))
-            if next_node != self.node:
+            if next_node not in (self.node, self.root):  # the root always starts from fresh layouts
                 kept = self.pools.setdefault(next_node, [])
                 kept.extend(ends[next_node])
                 del kept[: -cfg.pool_size]
