@@ -349,9 +349,9 @@ class HRLTrainer:
                 return chunk
         return max(1, cfg.max_chunks)
 
-    def step(self, action: int | None = None) -> dict[str, Any]:
-        """One manager decision (`action`: a forced one instead of the manager's); returns the
-        iteration's metrics."""
+    def step(self, action: int | None = None, practice: bool = False) -> dict[str, Any]:
+        """One manager decision (`action`: a forced one instead of the manager's; `practice`: train
+        the worker even if it already succeeds here); returns the iteration's metrics."""
         cfg = self.config
         obs = np.asarray(self.node, np.float32)
         if action is None:
@@ -360,7 +360,7 @@ class HRLTrainer:
         pool = self.pools.get(self.node)
         worker = self.workers.get(self.worker_key(macro, self.node))
         runs = None
-        if worker is not None or macro.kind == RELEASE:
+        if (worker is not None and not practice) or macro.kind == RELEASE:
             # a worker learned elsewhere (or earlier) is tried before it is trained here
             runs = run_worker(cfg, worker, macro, pool, seed=int(self.rng.integers(2**31)))
             self.env_steps += sum(r[1] for r in runs)
@@ -493,15 +493,16 @@ class HRLTrainer:
         return self.planned_sequence() or self.greedy_sequence()
 
     def polish(self, rounds: int, callback: Callable[[dict[str, Any]], None] | None = None) -> None:
-        """Follow the planned sequence from the root `rounds` times with forced decisions: workers
-        that fail along it are trained there, and each node's start states are refreshed."""
+        """Follow the planned sequence from the root `rounds` times with forced decisions: every
+        worker along it practises there (at least one training chunk), and each node's start
+        states are refreshed with the end states of the plan's own path."""
         for _ in range(rounds):
             plan = self.planned_sequence()
             if plan is None:
                 return
             self.node, self.depth = self.root, 0
             for macro in plan:
-                metrics = self.step(action=self.macro_steps.index(macro))
+                metrics = self.step(action=self.macro_steps.index(macro), practice=True)
                 if callback is not None:
                     callback(metrics)
                 if metrics["worker_success"] < self.config.success_threshold or metrics["goal"]:
