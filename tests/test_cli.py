@@ -258,6 +258,7 @@ def test_init_trainer_from_keeps_the_manager_and_workers_but_not_the_measurement
             assert torch.equal(tensor, state["workers"][label]["net"][key])
         assert worker.steps == 0 and worker.rewards == []
     assert trainer.pools == {} and trainer.edges == {} and trainer.competence == {}
+    assert len(trainer.reached) == len(state["reached"])  # the abstract transitions carry over
     assert trainer.iteration == 0 and trainer.env_steps == 0 and trainer.node == trainer.root
     with pytest.raises(ValueError, match="was trained with inputs=state on scene=paper_t_tool but the new run has"):
         init_trainer_from(state, merge_config(state["config"], {"inputs": "vision"}))

@@ -178,9 +178,12 @@ def init_trainer_from(state: dict[str, Any], config: HRLConfig, source: str = "c
     """A new run's trainer for `config` (e.g. another backend) that starts from checkpoint `state`.
 
     Carried over: the manager (DDQN networks, optimizer, replay, step count, so epsilon stays
-    decayed), the novelty counts, and each worker's network and optimizer. Left empty, since they
-    are measured on one backend: the start-state pools, the discovered ``edges``, the workers'
-    ``competence`` and training records. Iteration and env-step counters start at 0.
+    decayed), the novelty counts, each worker's network and optimizer, and the abstract transitions
+    the workers achieved (``reached``: which macro-step led from which abstract state to which, a
+    property of the scene, so ``--polish`` can follow the plan on the new backend; their success
+    rates are re-measured there). Left empty, since they are measured on one backend: the
+    start-state pools, the latest ``edges``, the workers' ``competence`` and training records.
+    Iteration and env-step counters start at 0.
     Raises ``ValueError`` if `config`'s scene or inputs differ from the checkpoint's.
     """
     check_format(state)
@@ -193,6 +196,7 @@ def init_trainer_from(state: dict[str, Any], config: HRLConfig, source: str = "c
     _load_manager(trainer, state["manager"], trained, source)
     trainer.novelty.load_state_dict(state["novelty"])
     _load_workers(trainer, state["workers"], trained, source, records=False)
+    trainer.reached = {(tuple(n), int(a)): (tuple(x), float(r)) for n, a, x, r in state.get("reached", [])}
     return trainer
 
 
