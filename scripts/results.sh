@@ -6,18 +6,20 @@
 #   bash scripts/results.sh [NAME=VALUE ...]        e.g.  bash scripts/results.sh EPISODES=20
 #
 # NAME (also read from the environment):
-#   RUNS_VP   hierarchical runs, vision+proprio, trained on pymunk (default runs/quick-vision_proprio-s{0,1,2})
-#   RUNS_V    hierarchical runs, vision only, trained on pymunk    (default runs/quick-vision-s{0,1,2})
-#   RUNS_S    hierarchical runs, state input (the distillation teachers) (default runs/quick-state-s{1,2})
-#   FLAT_RUN  flat PPO baseline run (flatland-train --baseline flat) (default runs/flat-quick-vision_proprio-s0)
+#   RUNS_VP   hierarchical runs, vision+proprio, on pymunk   (default runs/distilled-vision_proprio-s1)
+#   RUNS_V    hierarchical runs, vision only, on pymunk      (default runs/distilled-vision-s1)
+#   RUNS_S    hierarchical runs, state input (the teachers)  (default runs/quick-state-s1)
+#   FLAT_RUN  flat PPO baseline run (flatland-train --baseline flat) (default runs/flat-quick-state-s0)
 #   FT_RUN    a run fine-tuned on PyBullet (flatland-train --backend pybullet --init-from RUN)
-#             (default runs/quick-vision_proprio-s0-ft-pybullet)
+#             (default runs/quick-state-s1-ft-pybullet)
+# How the default runs are made: docs/results_intro.md, section "The whole hierarchy".
 #   EPISODES  evaluation episodes per agent (default 100)
+#   EPISODES_PYBULLET  the same for the PyBullet evaluations (default: EPISODES)
 #
 # Evaluations (docs/eval/<name>/):
 #   pymunk                        RUNS_VP RUNS_V RUNS_S + FLAT_RUN on pymunk, with the oracle and random rows
-#   pybullet-zero-shot-schematic  the same runs on pybullet, schematic camera (zero-shot transfer)
-#   pybullet-zero-shot-native     the same runs on pybullet, PyBullet's own camera
+#   pybullet-zero-shot-schematic  RUNS_VP RUNS_V RUNS_S on pybullet, schematic camera (zero-shot transfer)
+#   pybullet-zero-shot-native     the same, PyBullet's own camera
 #   pybullet-finetuned            FT_RUN on pybullet
 # Run directories that do not exist are skipped; an evaluation left with none is skipped too (an
 # earlier docs/eval/<name>/ is kept, else the document says "not run"). A failed evaluation keeps the
@@ -26,22 +28,25 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-usage="pass NAME=VALUE with NAME one of RUNS_VP RUNS_V RUNS_S FLAT_RUN FT_RUN EPISODES"
+usage="pass NAME=VALUE with NAME one of RUNS_VP RUNS_V RUNS_S FLAT_RUN FT_RUN EPISODES EPISODES_PYBULLET"
 for arg in "$@"; do
   case "$arg" in
-    RUNS_VP=* | RUNS_V=* | RUNS_S=* | FLAT_RUN=* | FT_RUN=* | EPISODES=*) export "${arg?}" ;;
+    RUNS_VP=* | RUNS_V=* | RUNS_S=* | FLAT_RUN=* | FT_RUN=* | EPISODES=* | EPISODES_PYBULLET=*) export "${arg?}" ;;
     *) echo "error: unknown argument '$arg'; $usage" >&2; exit 2 ;;
   esac
 done
-RUNS_VP=${RUNS_VP-runs/quick-vision_proprio-s0 runs/quick-vision_proprio-s1 runs/quick-vision_proprio-s2}
-RUNS_V=${RUNS_V-runs/quick-vision-s0 runs/quick-vision-s1 runs/quick-vision-s2}
-RUNS_S=${RUNS_S-runs/quick-state-s1 runs/quick-state-s2}
-FLAT_RUN=${FLAT_RUN-runs/flat-quick-vision_proprio-s0}
-FT_RUN=${FT_RUN-runs/quick-vision_proprio-s0-ft-pybullet}
+RUNS_VP=${RUNS_VP-runs/distilled-vision_proprio-s1}
+RUNS_V=${RUNS_V-runs/distilled-vision-s1}
+RUNS_S=${RUNS_S-runs/quick-state-s1}
+FLAT_RUN=${FLAT_RUN-runs/flat-quick-state-s0}
+FT_RUN=${FT_RUN-runs/quick-state-s1-ft-pybullet}
 EPISODES=${EPISODES:-100}
-case "$EPISODES" in
-  '' | *[!0-9]*) echo "error: EPISODES must be a positive integer, got '$EPISODES'" >&2; exit 2 ;;
-esac
+EPISODES_PYBULLET=${EPISODES_PYBULLET:-$EPISODES}
+for value in "$EPISODES" "$EPISODES_PYBULLET"; do
+  case "$value" in
+    '' | *[!0-9]*) echo "error: EPISODES and EPISODES_PYBULLET must be positive integers, got '$value'" >&2; exit 2 ;;
+  esac
+done
 
 export SDL_VIDEODRIVER=dummy PYGAME_HIDE_SUPPORT_PROMPT=1
 FLATLAND_EVAL=${FLATLAND_EVAL:-.venv/bin/flatland-eval}
@@ -72,8 +77,10 @@ evaluate() {
   local out="$EVAL_DIR/$name" old="$EVAL_DIR/.$name.old"
   rm -rf "$old"
   [ -d "$out" ] && mv "$out" "$old"
-  echo "== $name: flatland-eval ${runs[*]} ${flags[*]} --episodes $EPISODES --out $out"
-  if "$FLATLAND_EVAL" "${runs[@]}" "${flags[@]}" --episodes "$EPISODES" --out "$out"; then
+  local episodes=$EPISODES
+  case " ${flags[*]} " in *" pybullet "*) episodes=$EPISODES_PYBULLET ;; esac
+  echo "== $name: flatland-eval ${runs[*]} ${flags[*]} --episodes $episodes --out $out"
+  if "$FLATLAND_EVAL" "${runs[@]}" "${flags[@]}" --episodes "$episodes" --out "$out"; then
     rm -rf "$old"
   else
     echo "warning: $name: flatland-eval failed; keeping the earlier results (if any)" >&2
@@ -87,11 +94,13 @@ evaluate() {
 # shellcheck disable=SC2086
 # (flatland-eval tells flat-baseline runs from hierarchical ones by their checkpoint)
 mapfile -t trained < <(existing $RUNS_VP $RUNS_V $RUNS_S $FLAT_RUN)
+# the flat policy runs 4,000 steps per failed episode: too slow for PyBullet, so pymunk only
+mapfile -t hierarchical < <(existing $RUNS_VP $RUNS_V $RUNS_S)
 mapfile -t finetuned < <(existing $FT_RUN)
 
 evaluate pymunk "${trained[@]}" -- --backend pymunk
-evaluate pybullet-zero-shot-schematic "${trained[@]}" -- --backend pybullet --camera schematic
-evaluate pybullet-zero-shot-native "${trained[@]}" -- --backend pybullet --camera native
+evaluate pybullet-zero-shot-schematic "${hierarchical[@]}" -- --backend pybullet --camera schematic
+evaluate pybullet-zero-shot-native "${hierarchical[@]}" -- --backend pybullet --camera native
 evaluate pybullet-finetuned "${finetuned[@]}" -- --backend pybullet
 
 "$PYTHON" -m flatland_tools.report.results_doc --intro docs/results_intro.md --evals "$EVAL_DIR" --out docs/results.md
