@@ -27,7 +27,6 @@ there, not trained.
 
 from __future__ import annotations
 
-import heapq
 import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields
@@ -39,10 +38,12 @@ import torch
 from flatland_tools.agents.buffers import obs_to_tensor
 from flatland_tools.agents.curiosity import NoveltyBonus
 from flatland_tools.agents.ddqn import DDQNAgent, DDQNConfig
+from flatland_tools.agents.masks import holds_in_all, macro_step_mask
 from flatland_tools.agents.networks import MLPActorCritic, WorkerNet
+from flatland_tools.agents.planning import most_reliable_path
 from flatland_tools.agents.ppo import PPOConfig, make_vec_env, train_ppo
 from flatland_tools.envs import FrameStackImage, SubtaskEnv
-from flatland_tools.world import GOAL, PAIR, RELEASE, MacroStep, World, WorldState
+from flatland_tools.world import GOAL, RELEASE, MacroStep, World, WorldState
 
 Node = tuple[int, ...]
 
@@ -443,14 +444,9 @@ class HRLTrainer:
                     if not states:
                         world.reset(np.random.default_rng(self.config.seed))
                         states = [world.get_state()]
-                    for i, macro in enumerate(self.macro_steps):
-                        mask[i] = _could_change_in_any(world, macro, states) and not _holds_in_all(world, macro, states)
-                        if self.config.mask_uncarried_pairs and macro.kind == PAIR:
-                            mask[i] &= _carried_in_any(world, macro, states)
+                    mask = macro_step_mask(world, self.macro_steps, states, self.config.mask_uncarried_pairs)
                 finally:
                     world.close()
-                if not mask.any():
-                    mask[:] = True
             self._masks[node] = mask
         return self._masks[node]
 
@@ -460,7 +456,7 @@ class HRLTrainer:
             return False
         world = World(_resolve(self.config.scene), self.config.backend)
         try:
-            return _holds_in_all(world, macro, pool)
+            return holds_in_all(world, macro, pool)
         finally:
             world.close()
 
@@ -468,25 +464,8 @@ class HRLTrainer:
         """The most reliable path from the root to a goal node through the transitions the workers
         achieved (`reached`; cost ``-log(success rate)`` per macro-step), or None if no goal node
         has been reached. A plan over the agent's own discovered model, not over the true one."""
-        graph: dict[Node, list[tuple[int, Node, float]]] = {}
-        for (node, action), (nxt, rate) in self.reached.items():
-            graph.setdefault(node, []).append((action, nxt, rate))
-        best = {self.root: 0.0}
-        heap: list[tuple[float, int, Node, list[int]]] = [(0.0, 0, self.root, [])]
-        pushed = 0
-        while heap:
-            cost, _, node, path = heapq.heappop(heap)
-            if node[-1]:
-                return [self.macro_steps[a] for a in path]
-            if cost > best.get(node, math.inf):
-                continue
-            for action, nxt, rate in graph.get(node, []):
-                new = cost - math.log(max(rate, 1e-6)) + 1e-3  # + a little per step: shorter wins ties
-                if new < best.get(nxt, math.inf):
-                    best[nxt] = new
-                    pushed += 1
-                    heapq.heappush(heap, (new, pushed, nxt, [*path, action]))
-        return None
+        path = most_reliable_path(self.reached, self.root)
+        return None if path is None else [self.macro_steps[a] for a in path]
 
     def sequence(self) -> list[MacroStep]:
         """The sequence to run: the planned one if a goal was reached, else the manager's greedy one."""
@@ -531,33 +510,6 @@ class HRLTrainer:
             metrics = self.step()
             if callback is not None:
                 callback(metrics)
-
-
-def _could_change_in_any(world: World, macro: MacroStep, states: list[WorldState]) -> bool:
-    """Whether `macro` could change the abstract state from at least one of `states`."""
-    for state in states:
-        world.set_state(state)
-        if world.could_change_abstract_state(macro):
-            return True
-    return False
-
-
-def _carried_in_any(world: World, macro: MacroStep, states: list[WorldState]) -> bool:
-    """Whether one of the pair's points moves with an arm in at least one of `states`."""
-    for state in states:
-        world.set_state(state)
-        if world.carried_by_arms(macro.a) or world.carried_by_arms(macro.b):
-            return True
-    return False
-
-
-def _holds_in_all(world: World, macro: MacroStep, states: list[WorldState]) -> bool:
-    """Whether `macro` already holds in every one of `states` (restored into `world`)."""
-    for state in states:
-        world.set_state(state)
-        if not world.success(macro):
-            return False
-    return True
 
 
 def _resolve(scene: str) -> Any:
