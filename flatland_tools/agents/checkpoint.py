@@ -14,7 +14,8 @@ from typing import Any
 
 import torch
 
-from flatland_tools.agents.hrl import HRLConfig, HRLTrainer
+from flatland_tools.agents.config import HRLConfig, deep_merge
+from flatland_tools.agents.hrl import HRLTrainer
 from flatland_tools.backends import BackendState
 from flatland_tools.world import WorldState
 
@@ -104,30 +105,27 @@ def check_format(state: Mapping[str, Any]) -> None:
 
 
 def load_module(
-    module: torch.nn.Module, data: Mapping[str, Any], what: str, config: Mapping[str, Any], source: str = "checkpoint"
+    module: Any,
+    data: Mapping[str, Any],
+    what: str,
+    config: Mapping[str, Any],
+    source: str = "checkpoint",
+    hint: str = "that environment (different observation or action spaces?)",
 ) -> None:
     """``module.load_state_dict(data)``; a shape or key mismatch raises ``ValueError`` that names
     `source` (e.g. "checkpoint runs/x/checkpoints/last.pt"), `what` (e.g. "worker network for
-    'right.hand -> crossbar.1'") and the settings of the checkpoint's `config`."""
+    'right.hand -> crossbar.1'"), the settings of the checkpoint's `config`, and what it should fit."""
     try:
         module.load_state_dict(data)
     except RuntimeError as exc:
         detail = " ".join(str(exc).split())
         raise ValueError(
-            f"{source} was trained with {trained_with(config)} but its {what} does not fit that "
-            f"environment (different observation or action spaces?): {detail[:400]}"
+            f"{source} was trained with {trained_with(config)} but its {what} does not fit {hint}: {detail[:400]}"
         ) from exc
 
 
 def _load_manager(trainer: HRLTrainer, state: Mapping[str, Any], config: Mapping[str, Any], source: str) -> None:
-    try:
-        trainer.manager.load_state_dict(state)
-    except RuntimeError as exc:
-        detail = " ".join(str(exc).split())
-        raise ValueError(
-            f"{source} was trained with {trained_with(config)} but its manager network does not fit "
-            f"that scene's macro-steps: {detail[:400]}"
-        ) from exc
+    load_module(trainer.manager, state, "manager network", config, source, hint="that scene's macro-steps")
 
 
 def _load_workers(
@@ -205,13 +203,5 @@ def merge_config(base: Mapping[str, Any], *layers: Mapping[str, Any]) -> HRLConf
     (nested ``ppo``/``ddqn`` dicts key by key); ``ValueError``/``TypeError`` for unknown fields."""
     data = dict(base)
     for layer in layers:
-        data = _deep_merge(data, layer)
+        data = deep_merge(data, layer)
     return HRLConfig.from_dict(data)
-
-
-def _deep_merge(base: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for key, value in extra.items():
-        nested = isinstance(value, Mapping) and isinstance(out.get(key), Mapping)
-        out[key] = _deep_merge(out[key], value) if nested else value
-    return out

@@ -14,7 +14,6 @@ macro-step sequence, Q-values, discovered nodes and start states) is carried ove
 
 from __future__ import annotations
 
-import copy
 import time
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -187,8 +186,3 @@ def distill_trainer(
             break
         node = reached[0]
     return student, report
-
-
-def copy_trainer(trainer: HRLTrainer) -> HRLTrainer:
-    """A deep copy (for experiments that must not touch the original)."""
-    return copy.deepcopy(trainer)

@@ -29,243 +29,40 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 import numpy as np
 import torch
 
-from flatland_tools.agents.buffers import obs_to_tensor
+from flatland_tools.agents.config import PROFILES, HRLConfig, profile_config
 from flatland_tools.agents.curiosity import NoveltyBonus
-from flatland_tools.agents.ddqn import DDQNAgent, DDQNConfig
+from flatland_tools.agents.ddqn import DDQNAgent
 from flatland_tools.agents.masks import holds_in_all, macro_step_mask
-from flatland_tools.agents.networks import MLPActorCritic, WorkerNet
-from flatland_tools.agents.planning import most_reliable_path
+from flatland_tools.agents.planning import Node, most_reliable_path
 from flatland_tools.agents.ppo import PPOConfig, make_vec_env, train_ppo
-from flatland_tools.envs import FrameStackImage, SubtaskEnv
+from flatland_tools.agents.workers import (
+    StateKeyPolicy,
+    Worker,
+    act_greedy,
+    make_subtask_env,
+    make_worker_net,
+    run_worker,
+)
 from flatland_tools.world import GOAL, RELEASE, MacroStep, World, WorldState
 
-Node = tuple[int, ...]
-
-
-@dataclass
-class HRLConfig:
-    """Everything a run needs; every number is a field (saved as ``config.json`` in the run)."""
-
-    scene: str = "paper_t_tool"
-    backend: str = "pymunk"
-    inputs: str = "vision+proprio"
-    seed: int = 0
-    iterations: int = 200
-    """Manager decisions (each trains and runs one worker)."""
-    worker_steps: int = 8192
-    """PPO environment steps per training chunk."""
-    max_chunks: int = 1
-    """Training chunks a decision may spend on its worker: training goes on while the worker's mean
-    training return keeps rising (and it has not reached `success_threshold`), stops after two
-    chunks without a rise. 1 = the paper's fixed budget per decision."""
-    worker_max_steps: int = 300
-    """Step cap of one sub-task episode (control steps of 0.1 s)."""
-    k_start_states: int = 5
-    pool_size: int = 40
-    """Start states kept per node (the latest successful end states of the macro-steps into it)."""
-    success_threshold: float = 0.6
-    """Fraction of the k worker runs that must succeed for the manager to move to the new node."""
-    max_depth: int = 6
-    """Macro-steps per manager episode."""
-    novelty_scale: float = 1.0
-    novelty_mode: str = "first_visit"
-    """``first_visit`` (the paper's "new state" reward) or ``inverse_sqrt`` (1/sqrt(visits))."""
-    goal_reward: float = 10.0
-    mask_macro_steps: bool = True
-    """Hide the macro-steps that cannot change anything at a node (see the module docstring)."""
-    mask_uncarried_pairs: bool = True
-    """Also hide pairs of two points that no arm carries (two loose tools): a worker moves things
-    with its arms, so it could only push one loose tool onto another."""
-    skip_training_above: float = 0.8
-    """An existing worker is first run k times at the node; if it succeeds at least this often it is
-    not trained there (its PPO budget goes to the macro-steps still being learned)."""
-    node_specific_goal_workers: bool = False
-    """One target-to-goal worker per abstract state (the tool built there) instead of one for all:
-    dragging with a T and with an L are different skills, and training one network at every node
-    would make each tool's practice disturb the others'."""
-    goal_approach_scale: float = 5.0
-    """Worker reward per metre the nearest tool magnet gains on the target in the target-to-goal
-    macro-step (0 = the paper's reward, which pays only once the target moves)."""
-    progress_scale: float = 2.0
-    """Manager bonus per unit rise of a worker's competence at a node (learning progress); competence
-    is the mean over the k runs of 1 for a success, else the fraction of the distance closed."""
-    decision_cost: float = 0.1
-    """Manager reward paid for every decision: repeated failures and loops look worse than
-    untried macro-steps (whose Q-values start near 0), so the manager keeps exploring."""
-    restart_from_known: float = 0.5
-    """Probability that a manager episode starts at a discovered node (from its saved start states)
-    instead of the initial one, picked with weight 1/sqrt(visits) (Go-Explore style)."""
-    frame_stack: int = 4
-    eval_episodes: int = 100
-    torch_threads: int = 1
-    """torch threads while training (one is much faster than two on a shared 2-core machine)."""
-    ppo: PPOConfig = field(default_factory=lambda: PPOConfig(anneal_lr=False, ent_coef=0.0))
-    ddqn: DDQNConfig = field(default_factory=lambda: DDQNConfig(gamma=0.999, eps_decay_steps=150))
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> HRLConfig:
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"unknown config field(s) {unknown}; valid fields are {sorted(known)}")
-        data = dict(data)
-        ppo = PPOConfig(**data.pop("ppo", {}))
-        ddqn_data = dict(data.pop("ddqn", {}))
-        if "adam_betas" in ddqn_data:
-            ddqn_data["adam_betas"] = tuple(ddqn_data["adam_betas"])
-        return cls(**data, ppo=ppo, ddqn=DDQNConfig(**ddqn_data))
-
-
-_PPO_8_ENVS = {"num_envs": 8, "num_steps": 128, "minibatch_size": 256, "update_epochs": 4, "anneal_lr": False}
-
-PROFILES: dict[str, dict[str, Any]] = {
-    # seconds: CI and the smoke test
-    "smoke": {
-        "iterations": 6,
-        "worker_steps": 1024,
-        "worker_max_steps": 60,
-        "k_start_states": 3,
-        "eval_episodes": 3,
-        "ppo": {"num_envs": 4, "num_steps": 64, "minibatch_size": 128, "update_epochs": 2, "anneal_lr": False},
-        "ddqn": {"gamma": 0.999, "eps_decay_steps": 4},
-    },
-    # ~52-70 s a decision with pixels on 2 CPU cores (about 2 hours); 8-20 min with inputs="state"
-    "quick": {
-        "iterations": 120,
-        "worker_steps": 8192,
-        "max_chunks": 4,
-        "node_specific_goal_workers": True,
-        "eval_episodes": 20,
-        "ppo": _PPO_8_ENVS,
-        "ddqn": {"gamma": 0.999, "eps_decay_steps": 90},
-    },
-    # the full budget
-    "paper": {
-        "iterations": 600,
-        "worker_steps": 32768,
-        "max_chunks": 4,
-        "node_specific_goal_workers": True,
-        "eval_episodes": 100,
-        "ppo": _PPO_8_ENVS,
-        "ddqn": {"gamma": 0.999, "eps_decay_steps": 450},
-    },
-}
-
-
-def profile_config(profile: str, **overrides: Any) -> HRLConfig:
-    """The `HRLConfig` of a named profile (``smoke``, ``quick``, ``paper``) with field overrides."""
-    if profile not in PROFILES:
-        raise ValueError(f"unknown profile {profile!r}; valid profiles are {sorted(PROFILES)}")
-    data = _deep_merge(HRLConfig().to_dict(), PROFILES[profile])
-    return HRLConfig.from_dict(_deep_merge(data, overrides))
-
-
-def _deep_merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for key, value in extra.items():
-        out[key] = _deep_merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
-    return out
-
-
-# -- workers ------------------------------------------------------------------------------------
-
-
-def make_subtask_env(config: HRLConfig, macro: MacroStep, pool: list[WorldState] | None) -> Any:
-    """The worker's environment: `SubtaskEnv` (+ frame stack for images)."""
-    env = SubtaskEnv(
-        scene=config.scene,
-        backend=config.backend,
-        inputs=config.inputs,
-        macro_step=macro,
-        start_states=pool,
-        max_steps=config.worker_max_steps,
-        approach_scale=config.goal_approach_scale,
-    )
-    return FrameStackImage(env, config.frame_stack) if config.inputs != "state" else env
-
-
-def make_worker_net(config: HRLConfig, env: Any) -> torch.nn.Module:
-    """The paper's network for pixels (vision or vision+proprio); an MLP for the ``state`` input."""
-    if config.inputs == "state":
-        return MLPActorCritic(env.observation_space["state"].shape[0], env.action_space.shape[0], hidden=128)
-    return WorkerNet.from_spaces(env.observation_space, env.action_space)
-
-
-class StateKeyPolicy(torch.nn.Module):
-    """Adapts an MLP actor-critic to the ``Dict({"state": ...})`` observations of ``inputs="state"``."""
-
-    def __init__(self, net: MLPActorCritic) -> None:
-        super().__init__()
-        self.net = net
-
-    def get_value(self, obs: Any) -> torch.Tensor:
-        return self.net.get_value(obs["state"])
-
-    def get_action_and_value(self, obs: Any, action: Any = None, **kwargs: Any) -> Any:
-        return self.net.get_action_and_value(obs["state"], action, **kwargs)
-
-
-@dataclass
-class Worker:
-    """One macro-step's policy, its optimizer, and its training record."""
-
-    macro: MacroStep
-    net: torch.nn.Module
-    optimizer: torch.optim.Optimizer
-    steps: int = 0
-    rewards: list[float] = field(default_factory=list)
-    """Mean episode return of each training chunk (for the Fig. 4 curves)."""
-    success: list[float] = field(default_factory=list)
-
-    def policy(self) -> torch.nn.Module:
-        return StateKeyPolicy(self.net) if isinstance(self.net, MLPActorCritic) else self.net
-
-
-def act_greedy(policy: torch.nn.Module, obs: dict[str, np.ndarray]) -> np.ndarray:
-    """The policy's mean action for one observation, clipped to [-1, 1]."""
-    with torch.no_grad():
-        batch = {k: v.unsqueeze(0) for k, v in obs_to_tensor(obs, torch.device("cpu")).items()}
-        action, *_ = policy.get_action_and_value(batch, deterministic=True)
-    return np.clip(action[0].numpy(), -1.0, 1.0)
-
-
-def run_worker(
-    config: HRLConfig, worker: Worker | None, macro: MacroStep, pool: list[WorldState] | None, seed: int
-) -> list[tuple[bool, int, WorldState, Node, float]]:
-    """Run the worker greedily k times (release macro-steps need no worker).
-
-    Returns (success, steps, end state, end abstract state, closeness) per run, where closeness is
-    1 on success, else the fraction of the macro-step's starting distance the worker closed.
-    """
-    env = make_subtask_env(config, macro, pool)
-    results = []
-    for i in range(config.k_start_states):
-        obs, info = env.reset(seed=seed + i)
-        start_distance = info["distance"]
-        done, steps = False, 0
-        while not done:
-            action = (
-                np.zeros(env.action_space.shape, np.float32) if worker is None else act_greedy(worker.policy(), obs)
-            )
-            obs, _, terminated, truncated, info = env.step(action)
-            steps += 1
-            done = terminated or truncated
-        world: World = env.unwrapped.world
-        success = bool(info["is_success"])
-        closed = 1.0 - info["distance"] / start_distance if start_distance > 0 else 0.0
-        closeness = 1.0 if success else float(np.clip(closed, 0.0, 1.0))
-        results.append((success, steps, world.get_state(), world.abstract_state(), closeness))
-    env.close()
-    return results
+__all__ = [  # the loop, and (re-exported) what a run is made of
+    "PROFILES",
+    "HRLConfig",
+    "HRLTrainer",
+    "Node",
+    "StateKeyPolicy",
+    "Worker",
+    "act_greedy",
+    "make_subtask_env",
+    "make_worker_net",
+    "profile_config",
+    "run_worker",
+]
 
 
 # -- the loop -----------------------------------------------------------------------------------

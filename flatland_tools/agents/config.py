@@ -1,0 +1,137 @@
+"""`HRLConfig`: every number of a hierarchical run, and the named profiles (smoke, quick, paper)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+from flatland_tools.agents.ddqn import DDQNConfig
+from flatland_tools.agents.ppo import PPOConfig
+
+
+@dataclass
+class HRLConfig:
+    """Everything a run needs; every number is a field (saved as ``config.json`` in the run)."""
+
+    scene: str = "paper_t_tool"
+    backend: str = "pymunk"
+    inputs: str = "vision+proprio"
+    seed: int = 0
+    iterations: int = 200
+    """Manager decisions (each trains and runs one worker)."""
+    worker_steps: int = 8192
+    """PPO environment steps per training chunk."""
+    max_chunks: int = 1
+    """Training chunks a decision may spend on its worker: training goes on while the worker's mean
+    training return keeps rising (and it has not reached `success_threshold`), stops after two
+    chunks without a rise. 1 = the paper's fixed budget per decision."""
+    worker_max_steps: int = 300
+    """Step cap of one sub-task episode (control steps of 0.1 s)."""
+    k_start_states: int = 5
+    pool_size: int = 40
+    """Start states kept per node (the latest successful end states of the macro-steps into it)."""
+    success_threshold: float = 0.6
+    """Fraction of the k worker runs that must succeed for the manager to move to the new node."""
+    max_depth: int = 6
+    """Macro-steps per manager episode."""
+    novelty_scale: float = 1.0
+    novelty_mode: str = "first_visit"
+    """``first_visit`` (the paper's "new state" reward) or ``inverse_sqrt`` (1/sqrt(visits))."""
+    goal_reward: float = 10.0
+    mask_macro_steps: bool = True
+    """Hide the macro-steps that cannot change anything at a node (see the module docstring)."""
+    mask_uncarried_pairs: bool = True
+    """Also hide pairs of two points that no arm carries (two loose tools): a worker moves things
+    with its arms, so it could only push one loose tool onto another."""
+    skip_training_above: float = 0.8
+    """An existing worker is first run k times at the node; if it succeeds at least this often it is
+    not trained there (its PPO budget goes to the macro-steps still being learned)."""
+    node_specific_goal_workers: bool = False
+    """One target-to-goal worker per abstract state (the tool built there) instead of one for all:
+    dragging with a T and with an L are different skills, and training one network at every node
+    would make each tool's practice disturb the others'."""
+    goal_approach_scale: float = 5.0
+    """Worker reward per metre the nearest tool magnet gains on the target in the target-to-goal
+    macro-step (0 = the paper's reward, which pays only once the target moves)."""
+    progress_scale: float = 2.0
+    """Manager bonus per unit rise of a worker's competence at a node (learning progress); competence
+    is the mean over the k runs of 1 for a success, else the fraction of the distance closed."""
+    decision_cost: float = 0.1
+    """Manager reward paid for every decision: repeated failures and loops look worse than
+    untried macro-steps (whose Q-values start near 0), so the manager keeps exploring."""
+    restart_from_known: float = 0.5
+    """Probability that a manager episode starts at a discovered node (from its saved start states)
+    instead of the initial one, picked with weight 1/sqrt(visits) (Go-Explore style)."""
+    frame_stack: int = 4
+    eval_episodes: int = 100
+    torch_threads: int = 1
+    """torch threads while training (one is much faster than two on a shared 2-core machine)."""
+    ppo: PPOConfig = field(default_factory=lambda: PPOConfig(anneal_lr=False, ent_coef=0.0))
+    ddqn: DDQNConfig = field(default_factory=lambda: DDQNConfig(gamma=0.999, eps_decay_steps=150))
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> HRLConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown config field(s) {unknown}; valid fields are {sorted(known)}")
+        data = dict(data)
+        ppo = PPOConfig(**data.pop("ppo", {}))
+        ddqn_data = dict(data.pop("ddqn", {}))
+        if "adam_betas" in ddqn_data:
+            ddqn_data["adam_betas"] = tuple(ddqn_data["adam_betas"])
+        return cls(**data, ppo=ppo, ddqn=DDQNConfig(**ddqn_data))
+
+
+_PPO_8_ENVS = {"num_envs": 8, "num_steps": 128, "minibatch_size": 256, "update_epochs": 4, "anneal_lr": False}
+
+PROFILES: dict[str, dict[str, Any]] = {
+    # seconds: CI and the smoke test
+    "smoke": {
+        "iterations": 6,
+        "worker_steps": 1024,
+        "worker_max_steps": 60,
+        "k_start_states": 3,
+        "eval_episodes": 3,
+        "ppo": {"num_envs": 4, "num_steps": 64, "minibatch_size": 128, "update_epochs": 2, "anneal_lr": False},
+        "ddqn": {"gamma": 0.999, "eps_decay_steps": 4},
+    },
+    # ~52-70 s a decision with pixels on 2 CPU cores (about 2 hours); 8-20 min with inputs="state"
+    "quick": {
+        "iterations": 120,
+        "worker_steps": 8192,
+        "max_chunks": 4,
+        "node_specific_goal_workers": True,
+        "eval_episodes": 20,
+        "ppo": _PPO_8_ENVS,
+        "ddqn": {"gamma": 0.999, "eps_decay_steps": 90},
+    },
+    # the full budget
+    "paper": {
+        "iterations": 600,
+        "worker_steps": 32768,
+        "max_chunks": 4,
+        "node_specific_goal_workers": True,
+        "eval_episodes": 100,
+        "ppo": _PPO_8_ENVS,
+        "ddqn": {"gamma": 0.999, "eps_decay_steps": 450},
+    },
+}
+
+
+def profile_config(profile: str, **overrides: Any) -> HRLConfig:
+    """The `HRLConfig` of a named profile (``smoke``, ``quick``, ``paper``) with field overrides."""
+    if profile not in PROFILES:
+        raise ValueError(f"unknown profile {profile!r}; valid profiles are {sorted(PROFILES)}")
+    data = deep_merge(HRLConfig().to_dict(), PROFILES[profile])
+    return HRLConfig.from_dict(deep_merge(data, overrides))
+
+
+def deep_merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in extra.items():
+        out[key] = deep_merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out

@@ -1,0 +1,105 @@
+"""Workers: one macro-step's environment, network and policy, and running it k times."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from flatland_tools.agents.buffers import obs_to_tensor
+from flatland_tools.agents.config import HRLConfig
+from flatland_tools.agents.networks import MLPActorCritic, WorkerNet
+from flatland_tools.agents.planning import Node
+from flatland_tools.envs import FrameStackImage, SubtaskEnv
+from flatland_tools.world import MacroStep, World, WorldState
+
+
+def make_subtask_env(config: HRLConfig, macro: MacroStep, pool: list[WorldState] | None) -> Any:
+    """The worker's environment: `SubtaskEnv` (+ frame stack for images)."""
+    env = SubtaskEnv(
+        scene=config.scene,
+        backend=config.backend,
+        inputs=config.inputs,
+        macro_step=macro,
+        start_states=pool,
+        max_steps=config.worker_max_steps,
+        approach_scale=config.goal_approach_scale,
+    )
+    return FrameStackImage(env, config.frame_stack) if config.inputs != "state" else env
+
+
+def make_worker_net(config: HRLConfig, env: Any) -> torch.nn.Module:
+    """The paper's network for pixels (vision or vision+proprio); an MLP for the ``state`` input."""
+    if config.inputs == "state":
+        return MLPActorCritic(env.observation_space["state"].shape[0], env.action_space.shape[0], hidden=128)
+    return WorkerNet.from_spaces(env.observation_space, env.action_space)
+
+
+class StateKeyPolicy(torch.nn.Module):
+    """Adapts an MLP actor-critic to the ``Dict({"state": ...})`` observations of ``inputs="state"``."""
+
+    def __init__(self, net: MLPActorCritic) -> None:
+        super().__init__()
+        self.net = net
+
+    def get_value(self, obs: Any) -> torch.Tensor:
+        return self.net.get_value(obs["state"])
+
+    def get_action_and_value(self, obs: Any, action: Any = None, **kwargs: Any) -> Any:
+        return self.net.get_action_and_value(obs["state"], action, **kwargs)
+
+
+@dataclass
+class Worker:
+    """One macro-step's policy, its optimizer, and its training record."""
+
+    macro: MacroStep
+    net: torch.nn.Module
+    optimizer: torch.optim.Optimizer
+    steps: int = 0
+    rewards: list[float] = field(default_factory=list)
+    """Mean episode return of each training chunk (for the Fig. 4 curves)."""
+    success: list[float] = field(default_factory=list)
+
+    def policy(self) -> torch.nn.Module:
+        return StateKeyPolicy(self.net) if isinstance(self.net, MLPActorCritic) else self.net
+
+
+def act_greedy(policy: torch.nn.Module, obs: dict[str, np.ndarray]) -> np.ndarray:
+    """The policy's mean action for one observation, clipped to [-1, 1]."""
+    with torch.no_grad():
+        batch = {k: v.unsqueeze(0) for k, v in obs_to_tensor(obs, torch.device("cpu")).items()}
+        action, *_ = policy.get_action_and_value(batch, deterministic=True)
+    return np.clip(action[0].numpy(), -1.0, 1.0)
+
+
+def run_worker(
+    config: HRLConfig, worker: Worker | None, macro: MacroStep, pool: list[WorldState] | None, seed: int
+) -> list[tuple[bool, int, WorldState, Node, float]]:
+    """Run the worker greedily k times (release macro-steps need no worker).
+
+    Returns (success, steps, end state, end abstract state, closeness) per run, where closeness is
+    1 on success, else the fraction of the macro-step's starting distance the worker closed.
+    """
+    env = make_subtask_env(config, macro, pool)
+    results = []
+    for i in range(config.k_start_states):
+        obs, info = env.reset(seed=seed + i)
+        start_distance = info["distance"]
+        done, steps = False, 0
+        while not done:
+            action = (
+                np.zeros(env.action_space.shape, np.float32) if worker is None else act_greedy(worker.policy(), obs)
+            )
+            obs, _, terminated, truncated, info = env.step(action)
+            steps += 1
+            done = terminated or truncated
+        world: World = env.unwrapped.world
+        success = bool(info["is_success"])
+        closed = 1.0 - info["distance"] / start_distance if start_distance > 0 else 0.0
+        closeness = 1.0 if success else float(np.clip(closed, 0.0, 1.0))
+        results.append((success, steps, world.get_state(), world.abstract_state(), closeness))
+    env.close()
+    return results
