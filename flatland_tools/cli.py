@@ -67,7 +67,9 @@ def _train_parser() -> argparse.ArgumentParser:
         help=(
             "start a new pixel run (--inputs vision+proprio or vision) from RUN_DIR, a run trained with "
             "--inputs state: its manager is carried over and each worker of its sequence is "
-            "distilled into the paper's pixel network by DAgger (see agents/distill.py)"
+            "distilled into the paper's pixel network by DAgger (see agents/distill.py); with "
+            "--init-from PIXEL_RUN (an earlier distilled run), its workers are the starting students "
+            "and DAgger goes on from them"
         ),
     )
     p.add_argument("--distill-rounds", type=int, default=5, help="DAgger rounds per worker (with --distill-from)")
@@ -153,6 +155,8 @@ def _resolve_config(args: argparse.Namespace) -> Any:
 
 def _check_flags(args: argparse.Namespace) -> None:
     """Exit 2 on flag combinations that make no sense, before anything is read or written."""
+    if args.distill_from is not None and (args.resume or args.baseline is not None):
+        _fail("--distill-from starts a new run; it cannot be combined with --resume or --baseline")
     if args.init_from is not None and args.resume:
         _fail(
             "--init-from starts a new run and --resume continues one; pass one of them "
@@ -160,8 +164,6 @@ def _check_flags(args: argparse.Namespace) -> None:
         )
     if args.init_from is not None and args.baseline is not None:
         _fail("--init-from starts from a hierarchical run; it cannot be combined with --baseline")
-    if args.distill_from is not None and (args.resume or args.init_from is not None or args.baseline is not None):
-        _fail("--distill-from starts a new run; it cannot be combined with --resume, --init-from or --baseline")
     if args.distill_from is not None and args.inputs == "state":
         _fail("--distill-from distils into pixel workers: pass --inputs vision+proprio or --inputs vision")
     if args.distill_rounds < 1 or args.distill_steps < 8:
@@ -293,15 +295,43 @@ def _distill_from(args: argparse.Namespace, runs: Any) -> tuple[Any, Path]:
     if (out / runs.CHECKPOINT).exists():
         _fail(f"{out} already holds a run; choose another --out")
     teacher.config.torch_threads = args.threads
+    students = _distill_students(args, runs, inputs)
     dcfg = DistillConfig(rounds=args.distill_rounds, steps_per_round=args.distill_steps, seed=teacher.config.seed)
     start = time.perf_counter()
-    trainer, report = distill_trainer(teacher, inputs, dcfg)
+    try:
+        trainer, report = distill_trainer(teacher, inputs, dcfg, students=students)
+    except ValueError as exc:
+        _fail(f"--distill-from {source}: {exc}")
     trainer.config.iterations = trainer.iteration  # nothing left for the manager loop to do
     out.mkdir(parents=True, exist_ok=True)
-    runs.write_json(out / runs.CONFIG, {**trainer.config.to_dict(), "distill_from": str(source)})
+    origin = {"distill_from": str(source)}
+    if args.init_from is not None:
+        origin["init_from"] = str(args.init_from)
+    runs.write_json(out / runs.CONFIG, {**trainer.config.to_dict(), **origin})
     runs.write_json(out / "distill.json", {**report, "wall_s": round(time.perf_counter() - start, 2)})
     runs.save_checkpoint(out, trainer_state_dict(trainer))
     return trainer, out
+
+
+def _distill_students(args: argparse.Namespace, runs: Any, inputs: str) -> Any:
+    """The earlier distilled run (--init-from with --distill-from) whose workers DAgger goes on from, or None."""
+    from flatland_tools.agents.checkpoint import load_trainer
+
+    source: Path | None = args.init_from
+    if source is None:
+        return None
+    if not source.is_dir():
+        _fail(f"--init-from {source} does not exist (pass an earlier --distill-from run directory)")
+    try:
+        students = load_trainer(runs.load_checkpoint(source), f"checkpoint {source / runs.CHECKPOINT}")
+    except (runs.RunDirError, ValueError, KeyError, TypeError) as exc:
+        _fail(f"--init-from {source}: {exc}")
+    if students.config.inputs != inputs:
+        _fail(
+            f"--init-from {source} was trained with inputs={students.config.inputs} but --inputs {inputs} was "
+            "passed: continue a distilled run with its own --inputs"
+        )
+    return students
 
 
 def _fine_tune_config(args: argparse.Namespace, trained: dict[str, Any], explicit: dict[str, Any], merge: Any) -> Any:

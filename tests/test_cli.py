@@ -299,6 +299,28 @@ def test_distill_from_a_state_run_gives_a_pixel_run(smoke_run: Path, tmp_path: P
     assert state["manager"]["num_steps"] == teacher["manager"]["num_steps"]
 
 
+def test_distill_from_with_init_from_goes_on_from_the_earlier_students(
+    smoke_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    first, second = tmp_path / "first", tmp_path / "second"
+    common = ("--distill-from", str(smoke_run), "--inputs", "vision", "--distill-steps", "16", "--no-eval")
+    train_main([*common, "--distill-rounds", "1", "--out", str(first)])
+    before = _digest(first)
+    train_main([*common, "--distill-rounds", "2", "--init-from", str(first), "--out", str(second)])
+    assert _digest(first) == before
+    earlier = json.loads((first / "distill.json").read_text())["macro_steps"]
+    report = json.loads((second / "distill.json").read_text())
+    assert report["continued"] == list(earlier)  # (tests/agents/test_distill.py checks the weights)
+    old, new = runs.load_checkpoint(first)["workers"], runs.load_checkpoint(second)["workers"]
+    for key in earlier:  # the record goes on: one round's steps, then two more rounds'
+        assert new[key]["steps"] == old[key]["steps"] + report["macro_steps"][key]["env_steps"]
+        assert len(new[key]["success"]) == len(old[key]["success"]) + 2
+    assert json.loads((second / runs.CONFIG).read_text())["init_from"] == str(first)
+    with pytest.raises(SystemExit):
+        train_main([*common[:-1], "--inputs", "vision+proprio", "--init-from", str(first), "--out", str(tmp_path / "x")])
+    assert "inputs=vision" in capsys.readouterr().err and not (tmp_path / "x").exists()
+
+
 def test_distill_from_needs_a_state_teacher(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     with pytest.raises(SystemExit):
         train_main(["--distill-from", str(tmp_path / "nowhere"), "--out", str(tmp_path / "x")])

@@ -15,7 +15,7 @@ macro-step sequence, Q-values, discovered nodes and start states) is carried ove
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -145,17 +145,25 @@ def _act_batch(policy: torch.nn.Module, observations: list[dict[str, np.ndarray]
 
 
 def distill_trainer(
-    teacher: HRLTrainer, inputs: str, dcfg: DistillConfig | None = None, log: Any = print
+    teacher: HRLTrainer,
+    inputs: str,
+    dcfg: DistillConfig | None = None,
+    log: Any = print,
+    students: HRLTrainer | None = None,
 ) -> tuple[HRLTrainer, dict[str, Any]]:
     """A pixel-input `HRLTrainer` with the teacher's manager and distilled workers.
 
     Walks the teacher's macro-step sequence (`HRLTrainer.sequence`) from the root; for each macro-step it distils
-    the teacher's worker into a fresh pixel network on that node's start states.
+    the teacher's worker into a pixel network on that node's start states. The network is fresh, or, when
+    `students` (an earlier distilled run with the same `inputs`) has a worker for the macro-step, a copy of
+    that worker: DAgger goes on from where it stopped, with the student acting from the first round (no beta).
     """
     if teacher.config.inputs != "state":
         raise ValueError(f"the teacher must be trained with inputs='state', got inputs={teacher.config.inputs!r}")
     if inputs == "state":
         raise ValueError("the student needs pixel inputs: 'vision+proprio' or 'vision'")
+    if students is not None and students.config.inputs != inputs:
+        raise ValueError(f"the students were trained with inputs={students.config.inputs!r}, not {inputs!r}")
     dcfg = dcfg or DistillConfig(seed=teacher.config.seed)
     config = HRLConfig.from_dict({**teacher.config.to_dict(), "inputs": inputs})
     student = HRLTrainer(config)
@@ -166,15 +174,22 @@ def distill_trainer(
     student.reached = dict(teacher.reached)
     student.competence = dict(teacher.competence)
     student.iteration, student.env_steps = teacher.iteration, teacher.env_steps
-    report: dict[str, Any] = {"config": dcfg.to_dict(), "macro_steps": {}}
+    if students is not None:  # the earlier distillation's labelled steps count too
+        student.env_steps = max(teacher.env_steps, students.env_steps)
+    report: dict[str, Any] = {"config": dcfg.to_dict(), "macro_steps": {}, "continued": []}
     node: Node = teacher.root
     for macro in teacher.sequence():
         action = teacher.macro_steps.index(macro)
         key = teacher.worker_key(macro, node)
         if macro.kind != RELEASE and key in teacher.workers:
             worker = student.worker(macro, node)
+            round_config = dcfg
+            if students is not None and key in students.workers:
+                _continue_from(worker, students.workers[key])
+                round_config = replace(dcfg, beta=0.0)
+                report["continued"].append(key)
             teacher_policy = teacher.workers[key].policy()
-            history = distill_worker(config, macro, teacher.pools.get(node), teacher_policy, worker, dcfg)
+            history = distill_worker(config, macro, teacher.pools.get(node), teacher_policy, worker, round_config)
             worker.steps += history["env_steps"]
             worker.success.extend(history["success"])
             worker.rewards.extend([-x for x in history["loss"]])
@@ -186,3 +201,11 @@ def distill_trainer(
             break
         node = reached[0]
     return student, report
+
+
+def _continue_from(worker: Worker, earlier: Worker) -> None:
+    """Start `worker` from `earlier`'s network and keep its training record."""
+    worker.net.load_state_dict(earlier.net.state_dict())
+    worker.steps = earlier.steps
+    worker.success = list(earlier.success)
+    worker.rewards = list(earlier.rewards)

@@ -40,3 +40,27 @@ def test_distill_needs_a_state_teacher() -> None:
     with pytest.raises(ValueError, match="inputs='state'"):
         distill_trainer(trainer, "vision+proprio")
     assert np.isfinite(trainer.env_steps)
+
+
+def test_distill_goes_on_from_earlier_students() -> None:
+    teacher = HRLTrainer(profile_config("smoke", inputs="state", worker_max_steps=20))
+    macro = MacroStep("pair", "right.hand", "crossbar.0")
+    key = teacher.worker_key(macro, teacher.root)
+    teacher.worker(macro, teacher.root)
+    teacher.sequence = lambda: [macro]  # type: ignore[method-assign]
+    small = DistillConfig(rounds=1, steps_per_round=32, num_envs=2, minibatch_size=16, seed=3)
+    first, _ = distill_trainer(teacher, "vision", small, log=lambda *_: None)
+    frozen = DistillConfig(**{**small.to_dict(), "learning_rate": 0.0})  # no update: the weights show the start
+    second, report = distill_trainer(teacher, "vision", frozen, log=lambda *_: None, students=first)
+    assert report["continued"] == [key]
+    for a, b in zip(first.workers[key].net.parameters(), second.workers[key].net.parameters(), strict=True):
+        assert torch.equal(a, b)
+    assert second.workers[key].steps == 2 * 32 and len(second.workers[key].success) == 2
+    fresh, report = distill_trainer(teacher, "vision", frozen, log=lambda *_: None)
+    assert report["continued"] == []
+    assert not all(
+        torch.equal(a, b)
+        for a, b in zip(first.workers[key].net.parameters(), fresh.workers[key].net.parameters(), strict=True)
+    )
+    with pytest.raises(ValueError, match="inputs='vision'"):
+        distill_trainer(teacher, "vision+proprio", small, students=first)
