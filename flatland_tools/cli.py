@@ -361,6 +361,14 @@ def _train_flat(args: argparse.Namespace, out: Path, runs: Any) -> None:
     print(json.dumps(result, indent=2))
 
 
+def _wall_so_far(out: Path, runs: Any) -> float:
+    """Seconds a resumed run had trained: its last kept metrics row (a killed run has no summary yet)."""
+    rows = runs.read_metrics(out)
+    last = float(rows[-1]["wall_s"]) if rows else 0.0
+    done = float(runs.read_json(out / runs.SUMMARY)["wall_s"]) if (out / runs.SUMMARY).exists() else 0.0
+    return max(last, done)
+
+
 def _run_training(trainer: Any, config: Any, out: Path, args: Any, runs: Any) -> None:
     from tqdm import tqdm
 
@@ -370,7 +378,7 @@ def _run_training(trainer: Any, config: Any, out: Path, args: Any, runs: Any) ->
     if args.resume:
         log.truncate_after(trainer.iteration)
     start = time.perf_counter()
-    wall_before = float(runs.read_json(out / runs.SUMMARY)["wall_s"]) if (out / runs.SUMMARY).exists() else 0.0
+    wall_before = _wall_so_far(out, runs) if args.resume else 0.0
     rates: dict[str, float] = {}
     bar = tqdm(total=config.iterations, initial=trainer.iteration, desc="manager", unit="decision", dynamic_ncols=True)
 

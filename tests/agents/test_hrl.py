@@ -104,8 +104,11 @@ def test_flatland_train_smoke_writes_a_resumable_run(tmp_path: Path, capsys: pyt
     with pytest.raises(SystemExit):
         train_main(["--profile", "smoke", "--out", str(out)])  # never overwrites a run
     assert "already holds a run" in capsys.readouterr().err
+    (out / runs.SUMMARY).unlink()  # as a killed run leaves it
     train_main(["--out", str(out), "--resume", "--iterations", "4", "--no-eval"])
-    assert len(runs.read_metrics(out)) == 4
+    rows = runs.read_metrics(out)
+    assert len(rows) == 4
+    assert float(rows[3]["wall_s"]) > float(rows[2]["wall_s"])  # the clock goes on from the killed run's
     assert json.loads((out / runs.SUMMARY).read_text())["iterations"] == 4
 
 
