@@ -317,7 +317,9 @@ def test_distill_from_with_init_from_goes_on_from_the_earlier_students(
         assert len(new[key]["success"]) == len(old[key]["success"]) + 2
     assert json.loads((second / runs.CONFIG).read_text())["init_from"] == str(first)
     with pytest.raises(SystemExit):
-        train_main([*common[:-1], "--inputs", "vision+proprio", "--init-from", str(first), "--out", str(tmp_path / "x")])
+        train_main(
+            [*common[:-1], "--inputs", "vision+proprio", "--init-from", str(first), "--out", str(tmp_path / "x")]
+        )
     assert "inputs=vision" in capsys.readouterr().err and not (tmp_path / "x").exists()
 
 

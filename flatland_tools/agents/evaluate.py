@@ -3,6 +3,11 @@
 Per episode (a fresh seeded layout), the macro-steps of the sequence run in order in a
 `ManagerEnv`; a macro-step that fails ends the episode. Reported per macro-step: success rate
 among the episodes that reached it, and mean/std primitive steps of its successes.
+
+With ``retries=R`` a failed macro-step that left the abstract state as it was is run again, up to R
+more times, within the episode's cap of primitive steps (4,000, the paper's). That is what a
+manager that decides from the abstract state does: the same state gets the same macro-step. A
+failure that changed the abstract state (a tool dropped, say) still ends the episode.
 """
 
 from __future__ import annotations
@@ -82,6 +87,8 @@ class EvalResult:
     subtask_steps_std: list[float] = field(default_factory=list)
     overall_steps_mean: float = float("nan")
     overall_steps_std: float = float("nan")
+    retries: int = 0
+    """Extra attempts a failed macro-step had while the abstract state was unchanged (0: none)."""
     per_episode: list[dict[str, Any]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
@@ -98,8 +105,12 @@ def evaluate_sequence(
     camera: str = "schematic",
     frame_hook_factory: Any = None,
     max_worker_steps: int | None = None,
+    retries: int = 0,
 ) -> EvalResult:
-    """Run `sequence` with `worker` (None: the scripted oracle) on `episodes` seeded layouts."""
+    """Run `sequence` with `worker` (None: the scripted oracle) on `episodes` seeded layouts,
+    retrying a failed macro-step up to `retries` times while the abstract state is unchanged."""
+    if retries < 0:
+        raise ValueError(f"retries must be >= 0, got {retries}")
     env = ManagerEnv(
         scene=config.scene,
         backend=backend or config.backend,
@@ -107,7 +118,7 @@ def evaluate_sequence(
         camera=camera,
         worker=worker,
         max_worker_steps=max_worker_steps or config.worker_max_steps,
-        max_macro_steps=max(1, len(sequence)),
+        max_macro_steps=max(1, len(sequence) * (1 + retries)),
     )
     index = {m: i for i, m in enumerate(env.macro_steps)}
     groups = subtask_groups(sequence)
@@ -124,15 +135,20 @@ def evaluate_sequence(
             reached[g] += 1
             taken = 0
             for i in members:
-                _, _, terminated, _, info = env.step(index[sequence[i]])
-                taken += info["primitive_steps"]
-                record.append(
-                    {
-                        "macro_step": sequence[i].label,
-                        "success": info["macro_success"],
-                        "steps": info["primitive_steps"],
-                    }
-                )
+                for attempt in range(1 + retries):
+                    before = env.world.abstract_state()
+                    _, _, terminated, truncated, info = env.step(index[sequence[i]])
+                    taken += info["primitive_steps"]
+                    record.append(
+                        {
+                            "macro_step": sequence[i].label,
+                            "success": info["macro_success"],
+                            "steps": info["primitive_steps"],
+                            "attempt": attempt,
+                        }
+                    )
+                    if info["macro_success"] or terminated or truncated or info["abstract_state"] != before:
+                        break
                 if not info["macro_success"]:
                     failed = True
                     break
@@ -162,5 +178,6 @@ def evaluate_sequence(
         subtask_steps_std=[float(np.std(s)) if s else float("nan") for s in steps],
         overall_steps_mean=float(np.mean(totals)) if totals else float("nan"),
         overall_steps_std=float(np.std(totals)) if totals else float("nan"),
+        retries=retries,
         per_episode=per_episode,
     )

@@ -82,6 +82,17 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=100, help="seeded layouts per agent")
     p.add_argument("--seed", type=int, default=1000, help="layout of episode i is seed + i")
     p.add_argument("--out", type=Path, default=Path("evals/latest"), help="output folder (not inside a run dir)")
+    p.add_argument(
+        "--retries",
+        type=int,
+        default=0,
+        metavar="R",
+        help=(
+            "run a failed macro-step again, up to R times, while the abstract state is unchanged (as a "
+            "manager deciding from the abstract state would), within the 4,000-step episode; default 0: "
+            "the first failure ends the episode"
+        ),
+    )
     p.add_argument("--no-baselines", action="store_true", help="skip the oracle and random rows")
     p.add_argument(
         "--no-per-run",
@@ -116,6 +127,8 @@ def main(argv: list[str] | None = None) -> None:
 def _check_args(args: argparse.Namespace) -> None:
     if args.episodes < 1:
         _fail(f"--episodes must be at least 1, got {args.episodes}")
+    if args.retries < 0:
+        _fail(f"--retries must be 0 or more, got {args.retries}")
     if not args.run_dirs and not args.baseline_run:
         _fail("give at least one RUN_DIR (or --baseline-run DIR)")
     out = args.out.resolve()
@@ -185,7 +198,9 @@ def _evaluate_hierarchical(run: LoadedRun, args: argparse.Namespace) -> dict[str
     trainer = run.trainer
     sequence = trainer.sequence()
     worker = LearnedWorker(trainer.workers, trainer.config.frame_stack, trainer.worker_key)
-    result = evaluate_sequence(trainer.config, sequence, worker, args.episodes, args.seed, args.backend, args.camera)
+    result = evaluate_sequence(
+        trainer.config, sequence, worker, args.episodes, args.seed, args.backend, args.camera, retries=args.retries
+    )
     print(f"{run.path}: {' | '.join(result.sequence)} -> overall {result.overall_success:.0%}")
     return result.to_dict()
 
@@ -229,8 +244,12 @@ def _baseline_rows(config: Any, args: argparse.Namespace) -> dict[str, dict[str,
     plan = t_tool_plan(resolve_scene(config.scene))
     common = (args.episodes, args.seed, args.backend, args.camera)
     return {
-        "scripted oracle": evaluate_sequence(config, plan, None, *common, max_worker_steps=300).to_dict(),
-        "random policy": evaluate_sequence(config, plan, RandomWorker(args.seed), *common).to_dict(),
+        "scripted oracle": evaluate_sequence(
+            config, plan, None, *common, max_worker_steps=300, retries=args.retries
+        ).to_dict(),
+        "random policy": evaluate_sequence(
+            config, plan, RandomWorker(args.seed), *common, retries=args.retries
+        ).to_dict(),
     }
 
 
@@ -242,6 +261,11 @@ def _write_tables(
 
     modes = list(dict.fromkeys(r.config.inputs for r in loaded))
     listing = "\n" + sequences(shown)
+    if args.retries:
+        listing += (
+            f"\nA failed macro-step was run again up to {args.retries} times while the abstract state was "
+            "unchanged, within the 4,000-step episode (`--retries`); flat PPO rows have no macro-steps.\n"
+        )
     runs.atomic_write_bytes(args.out / "table1.md", (table1(shown, modes) + listing).encode())
     runs.atomic_write_bytes(args.out / "table2.md", (table2(shown, modes) + listing).encode())
     runs.write_json(
@@ -283,7 +307,9 @@ def _write_episode_media(trainer: Any, row: dict[str, Any], args: argparse.Names
 
         worker = LearnedWorker(trainer.workers, trainer.config.frame_stack, trainer.worker_key)
         sequence = trainer.sequence()
-        evaluate_sequence(trainer.config, sequence, worker, 1, seeds[0], args.backend, args.camera, factory)
+        evaluate_sequence(
+            trainer.config, sequence, worker, 1, seeds[0], args.backend, args.camera, factory, retries=args.retries
+        )
         write_png(film_strip(frames, count=8, columns=4), out / f"fig5_{kind}_strip.png")
         write_animation(frames[::2], out / f"episode_{kind}.gif", fps=10)
 
