@@ -76,6 +76,12 @@ def _train_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--distill-steps", type=int, default=2048, help="env steps labelled per DAgger round (with --distill-from)"
     )
+    p.add_argument(
+        "--distill-processes",
+        type=int,
+        default=1,
+        help="macro-steps distilled at once, one process each (with --distill-from; 2 uses both cores here)",
+    )
     p.add_argument("--config", type=Path, default=None, help="JSON file of HRLConfig overrides")
     p.add_argument("--iterations", type=int, default=None, help="manager decisions (overrides the profile)")
     p.add_argument("--checkpoint-every", type=int, default=1, help="manager decisions between checkpoints")
@@ -166,8 +172,8 @@ def _check_flags(args: argparse.Namespace) -> None:
         _fail("--init-from starts from a hierarchical run; it cannot be combined with --baseline")
     if args.distill_from is not None and args.inputs == "state":
         _fail("--distill-from distils into pixel workers: pass --inputs vision+proprio or --inputs vision")
-    if args.distill_rounds < 1 or args.distill_steps < 8:
-        _fail("--distill-rounds must be at least 1 and --distill-steps at least 8")
+    if args.distill_rounds < 1 or args.distill_steps < 8 or args.distill_processes < 1:
+        _fail("--distill-rounds and --distill-processes must be at least 1 and --distill-steps at least 8")
 
 
 def train_main(argv: list[str] | None = None) -> None:
@@ -296,7 +302,12 @@ def _distill_from(args: argparse.Namespace, runs: Any) -> tuple[Any, Path]:
         _fail(f"{out} already holds a run; choose another --out")
     teacher.config.torch_threads = args.threads
     students = _distill_students(args, runs, inputs)
-    dcfg = DistillConfig(rounds=args.distill_rounds, steps_per_round=args.distill_steps, seed=teacher.config.seed)
+    dcfg = DistillConfig(
+        rounds=args.distill_rounds,
+        steps_per_round=args.distill_steps,
+        seed=teacher.config.seed,
+        processes=args.distill_processes,
+    )
     start = time.perf_counter()
     try:
         trainer, report = distill_trainer(teacher, inputs, dcfg, students=students)

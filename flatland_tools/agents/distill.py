@@ -14,7 +14,11 @@ macro-step sequence, Q-values, discovered nodes and start states) is carried ove
 
 from __future__ import annotations
 
+import multiprocessing
+import os
 import time
+from collections.abc import Iterable
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
@@ -45,6 +49,8 @@ class DistillConfig:
     beta: float = 0.5
     """Probability of executing the teacher's action in the first round (0 afterwards)."""
     seed: int = 0
+    processes: int = 1
+    """Macro-steps distilled at once, each in its own process (one per CPU core is the most useful)."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -177,30 +183,76 @@ def distill_trainer(
     if students is not None:  # the earlier distillation's labelled steps count too
         student.env_steps = max(teacher.env_steps, students.env_steps)
     report: dict[str, Any] = {"config": dcfg.to_dict(), "macro_steps": {}, "continued": []}
-    node: Node = teacher.root
-    for macro in teacher.sequence():
-        action = teacher.macro_steps.index(macro)
+    jobs = []  # (key, student worker, teacher policy, start states, DAgger settings)
+    for macro, node in _sequence_nodes(teacher):
         key = teacher.worker_key(macro, node)
-        if macro.kind != RELEASE and key in teacher.workers:
-            worker = student.worker(macro, node)
-            round_config = dcfg
-            if students is not None and key in students.workers:
-                _continue_from(worker, students.workers[key])
-                round_config = replace(dcfg, beta=0.0)
-                report["continued"].append(key)
-            teacher_policy = teacher.workers[key].policy()
-            history = distill_worker(config, macro, teacher.pools.get(node), teacher_policy, worker, round_config)
-            worker.steps += history["env_steps"]
-            worker.success.extend(history["success"])
-            worker.rewards.extend([-x for x in history["loss"]])
-            student.env_steps += history["env_steps"]
-            report["macro_steps"][key] = history
-            log(f"distilled {macro.label}: success per round {[round(s, 2) for s in history['success']]}")
-        reached = teacher.reached.get((node, action))
+        if macro.kind == RELEASE or key not in teacher.workers:
+            continue
+        worker = student.worker(macro, node)
+        round_config = dcfg
+        if students is not None and key in students.workers:
+            _continue_from(worker, students.workers[key])
+            round_config = replace(dcfg, beta=0.0)
+            report["continued"].append(key)
+        jobs.append((key, worker, teacher.workers[key].policy(), teacher.pools.get(node), round_config))
+    for (key, worker, *_), history in zip(jobs, _run_jobs(config, jobs, dcfg.processes), strict=True):
+        worker.steps += history["env_steps"]
+        worker.success.extend(history["success"])
+        worker.rewards.extend([-x for x in history["loss"]])
+        student.env_steps += history["env_steps"]
+        report["macro_steps"][key] = history
+        log(f"distilled {key}: success per round {[round(s, 2) for s in history['success']]}")
+    return student, report
+
+
+def _sequence_nodes(teacher: HRLTrainer) -> list[tuple[MacroStep, Node]]:
+    """The teacher's sequence with the abstract state each macro-step starts from (via `reached`)."""
+    out, node = [], teacher.root
+    for macro in teacher.sequence():
+        out.append((macro, node))
+        reached = teacher.reached.get((node, teacher.macro_steps.index(macro)))
         if reached is None or reached[0] == node:
             break
         node = reached[0]
-    return student, report
+    return out
+
+
+def _run_jobs(config: HRLConfig, jobs: list[tuple[Any, ...]], processes: int) -> Iterable[dict[str, Any]]:
+    """Distil every job, here or in `processes` worker processes; the students are trained in place.
+
+    The jobs are independent (each has its own teacher, start states and seed), so both ways give the
+    same networks: a process gets a pickled copy of the student and sends back its trained weights.
+    """
+    if processes <= 1 or len(jobs) <= 1:
+        return (distill_worker(config, w.macro, pool, teacher, w, dc) for _, w, teacher, pool, dc in jobs)
+    context = multiprocessing.get_context("spawn")  # no forked pygame/torch state
+    with ProcessPoolExecutor(max_workers=min(processes, len(jobs)), mp_context=context) as pool_executor:
+        futures = [
+            pool_executor.submit(_distill_in_process, config, w.macro, pool, teacher, w.net, dc)
+            for _, w, teacher, pool, dc in jobs
+        ]
+        results = [future.result() for future in futures]
+    histories = []
+    for (_, worker, *_), (weights, history) in zip(jobs, results, strict=True):
+        worker.net.load_state_dict(weights)
+        histories.append(history)
+    return histories
+
+
+def _distill_in_process(
+    config: HRLConfig,
+    macro: MacroStep,
+    pool: list[WorldState] | None,
+    teacher: torch.nn.Module,
+    net: torch.nn.Module,
+    dcfg: DistillConfig,
+) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """`distill_worker` in a worker process: returns the student's trained weights and the history."""
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    torch.set_num_threads(max(1, config.torch_threads))
+    worker = Worker(macro, net, torch.optim.Adam(net.parameters()))
+    history = distill_worker(config, macro, pool, teacher, worker, dcfg)
+    return worker.net.state_dict(), history
 
 
 def _continue_from(worker: Worker, earlier: Worker) -> None:

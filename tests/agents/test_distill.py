@@ -64,3 +64,25 @@ def test_distill_goes_on_from_earlier_students() -> None:
     )
     with pytest.raises(ValueError, match="inputs='vision'"):
         distill_trainer(teacher, "vision+proprio", small, students=first)
+
+
+def test_distilling_in_two_processes_gives_the_same_students() -> None:
+    teacher = HRLTrainer(profile_config("smoke", inputs="state", worker_max_steps=20))
+    first, second = MacroStep("pair", "right.hand", "crossbar.0"), MacroStep("pair", "left.hand", "stem.0")
+    for macro in (first, second):
+        teacher.worker(macro, teacher.root)
+    after_first = (*teacher.root[:-1][:-1], 1, 0)  # some other abstract state for the second macro-step
+    teacher.reached[(teacher.root, teacher.macro_steps.index(first))] = (after_first, 1.0)
+    teacher.sequence = lambda: [first, second]  # type: ignore[method-assign]
+    students = []
+    for processes in (1, 2):
+        torch.manual_seed(0)  # the same fresh student networks
+        dcfg = DistillConfig(rounds=1, steps_per_round=32, num_envs=2, minibatch_size=16, seed=3, processes=processes)
+        student, report = distill_trainer(teacher, "vision", dcfg, log=lambda *_: None)
+        assert len(report["macro_steps"]) == 2
+        students.append(student)
+    for key in students[0].workers:
+        for a, b in zip(
+            students[0].workers[key].net.parameters(), students[1].workers[key].net.parameters(), strict=True
+        ):
+            assert torch.equal(a, b), key
