@@ -82,6 +82,16 @@ def _train_parser() -> argparse.ArgumentParser:
         default=1,
         help="macro-steps distilled at once, one process each (with --distill-from; 2 uses both cores here)",
     )
+    p.add_argument(
+        "--distill-own-starts",
+        type=int,
+        default=0,
+        metavar="EPISODES",
+        help=(
+            "with --distill-from and --init-from: run the earlier students' sequence on EPISODES fresh layouts and "
+            "add the states they reach at each node to the teacher's start states there"
+        ),
+    )
     p.add_argument("--config", type=Path, default=None, help="JSON file of HRLConfig overrides")
     p.add_argument("--iterations", type=int, default=None, help="manager decisions (overrides the profile)")
     p.add_argument("--checkpoint-every", type=int, default=1, help="manager decisions between checkpoints")
@@ -172,8 +182,13 @@ def _check_flags(args: argparse.Namespace) -> None:
         _fail("--init-from starts from a hierarchical run; it cannot be combined with --baseline")
     if args.distill_from is not None and args.inputs == "state":
         _fail("--distill-from distils into pixel workers: pass --inputs vision+proprio or --inputs vision")
-    if args.distill_rounds < 1 or args.distill_steps < 8 or args.distill_processes < 1:
-        _fail("--distill-rounds and --distill-processes must be at least 1 and --distill-steps at least 8")
+    if args.distill_own_starts and args.init_from is None:
+        _fail("--distill-own-starts runs an earlier distilled run's workers: pass it with --init-from PIXEL_RUN")
+    if args.distill_rounds < 1 or args.distill_steps < 8 or args.distill_processes < 1 or args.distill_own_starts < 0:
+        _fail(
+            "--distill-rounds and --distill-processes must be at least 1, --distill-steps at least 8 "
+            "and --distill-own-starts at least 0"
+        )
 
 
 def train_main(argv: list[str] | None = None) -> None:
@@ -307,6 +322,7 @@ def _distill_from(args: argparse.Namespace, runs: Any) -> tuple[Any, Path]:
         steps_per_round=args.distill_steps,
         seed=teacher.config.seed,
         processes=args.distill_processes,
+        own_episodes=args.distill_own_starts,
     )
     start = time.perf_counter()
     try:

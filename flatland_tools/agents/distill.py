@@ -51,6 +51,9 @@ class DistillConfig:
     seed: int = 0
     processes: int = 1
     """Macro-steps distilled at once, each in its own process (one per CPU core is the most useful)."""
+    own_episodes: int = 0
+    """With earlier students: episodes of their own sequence from fresh layouts whose states at each
+    node join the teacher's start states there (the states the students' next macro-step meets)."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -183,6 +186,10 @@ def distill_trainer(
     if students is not None:  # the earlier distillation's labelled steps count too
         student.env_steps = max(teacher.env_steps, students.env_steps)
     report: dict[str, Any] = {"config": dcfg.to_dict(), "macro_steps": {}, "continued": []}
+    own: dict[Node, list[WorldState]] = {}
+    if students is not None and dcfg.own_episodes > 0:
+        own = own_start_states(students, dcfg.own_episodes, seed=2_000_000 + 10_000 * dcfg.seed)
+        report["own_start_states"] = {"".join(map(str, n)): len(v) for n, v in own.items()}
     jobs = []  # (key, student worker, teacher policy, start states, DAgger settings)
     for macro, node in _sequence_nodes(teacher):
         key = teacher.worker_key(macro, node)
@@ -194,7 +201,10 @@ def distill_trainer(
             _continue_from(worker, students.workers[key])
             round_config = replace(dcfg, beta=0.0)
             report["continued"].append(key)
-        jobs.append((key, worker, teacher.workers[key].policy(), teacher.pools.get(node), round_config))
+        pool = teacher.pools.get(node)
+        if node != teacher.root and own.get(node):  # the root always starts from fresh layouts
+            pool = [*(pool or []), *own[node]]
+        jobs.append((key, worker, teacher.workers[key].policy(), pool, round_config))
     for (key, worker, *_), history in zip(jobs, _run_jobs(config, jobs, dcfg.processes), strict=True):
         worker.steps += history["env_steps"]
         worker.success.extend(history["success"])
@@ -203,6 +213,36 @@ def distill_trainer(
         report["macro_steps"][key] = history
         log(f"distilled {key}: success per round {[round(s, 2) for s in history['success']]}")
     return student, report
+
+
+def own_start_states(trainer: HRLTrainer, episodes: int, seed: int) -> dict[Node, list[WorldState]]:
+    """Run `trainer`'s sequence greedily with its own workers on `episodes` fresh layouts (seeds
+    ``seed + i``) and keep, for each abstract state along the sequence, the world states reached there
+    (until the first failed macro-step): the start states its next macro-step meets in evaluation."""
+    from flatland_tools.agents.evaluate import LearnedWorker
+    from flatland_tools.envs import ManagerEnv
+
+    config, sequence = trainer.config, trainer.sequence()
+    worker = LearnedWorker(trainer.workers, config.frame_stack, trainer.worker_key)
+    env = ManagerEnv(
+        scene=config.scene,
+        backend=config.backend,
+        inputs=config.inputs,
+        worker=worker,
+        max_worker_steps=config.worker_max_steps,
+        max_macro_steps=max(1, len(sequence)),
+    )
+    index = {m: i for i, m in enumerate(env.macro_steps)}
+    states: dict[Node, list[WorldState]] = {}
+    for episode in range(episodes):
+        env.reset(seed=seed + episode)
+        for macro in sequence:
+            states.setdefault(env.world.abstract_state(), []).append(env.world.get_state())
+            _, _, terminated, truncated, info = env.step(index[macro])
+            if not info["macro_success"] or terminated or truncated:
+                break
+    env.close()
+    return states
 
 
 def _sequence_nodes(teacher: HRLTrainer) -> list[tuple[MacroStep, Node]]:

@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 import torch
 
-from flatland_tools.agents.distill import DistillConfig, distill_trainer, distill_worker, imitation_loss
+from flatland_tools.agents.distill import (
+    DistillConfig,
+    distill_trainer,
+    distill_worker,
+    imitation_loss,
+    own_start_states,
+)
 from flatland_tools.agents.hrl import HRLTrainer, StateKeyPolicy, profile_config
 from flatland_tools.agents.networks import MLPActorCritic
 from flatland_tools.world import MacroStep
@@ -86,3 +92,14 @@ def test_distilling_in_two_processes_gives_the_same_students() -> None:
             students[0].workers[key].net.parameters(), students[1].workers[key].net.parameters(), strict=True
         ):
             assert torch.equal(a, b), key
+
+
+def test_own_start_states_are_the_states_the_students_sequence_reaches() -> None:
+    trainer = HRLTrainer(profile_config("smoke", inputs="vision", worker_max_steps=10))
+    reach = MacroStep("pair", "right.hand", "crossbar.0")
+    trainer.worker(reach, trainer.root)  # untrained: it fails, so nothing past the root is reached
+    trainer.sequence = lambda: [reach, MacroStep("release", "right")]  # type: ignore[method-assign]
+    states = own_start_states(trainer, episodes=3, seed=7)
+    assert list(states) == [trainer.root] and len(states[trainer.root]) == 3
+    again = own_start_states(trainer, episodes=3, seed=7)[trainer.root]
+    assert [s.backend.poses.tolist() for s in again] == [s.backend.poses.tolist() for s in states[trainer.root]]
