@@ -12,6 +12,8 @@ with proprio, FC 512, shared trunk, Gaussian actor and critic heads). Prints the
 * SB3: `PPO("MultiInputPolicy")` with an equivalent features extractor, timing `model.learn` only;
 * limit: forward + backward + Adam samples/s of `WorkerNet` on minibatches of 256 random stacked
   observations, divided by the 4 epochs: the steps/s of a PPO whose env and acting were free;
+* synchronous bound: the steps/s of a PPO that does nothing but step the env, act (a forward pass
+  without gradients on 8 observations, measured here too) and update, one after the other;
 
 and the ratios ours/SB3, ours/limit and SB3/limit.
 
@@ -234,6 +236,27 @@ def compute_limit(iters: int, seed: int = 0) -> float:
     return timed(run)
 
 
+def acting_rate(iters: int, seed: int = 0) -> float:
+    """Samples/s of the rollout's acting pass: `WorkerNet.get_action_and_value` without gradients on
+    batches of NUM_ENVS random stacked observations (one vector step)."""
+    env = make_env()
+    net = WorkerNet.from_spaces(env.observation_space, env.action_space)
+    env.close()
+    g = torch.Generator().manual_seed(seed)
+    images = torch.randint(0, 256, (NUM_ENVS, 4, 84, 84, 3), dtype=torch.uint8, generator=g)
+    obs = {"image": images, "proprio": torch.randn(NUM_ENVS, 12, generator=g)}
+    net.eval()
+
+    def run() -> int:
+        with torch.no_grad():
+            for _ in range(iters):
+                net.get_action_and_value(obs, generator=g)
+        return iters * NUM_ENVS
+
+    run()  # warm-up
+    return timed(run)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=8192, help="env steps per training run (all envs)")
@@ -244,9 +267,17 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
-    names = ["env only (gymnasium SyncVectorEnv)", "env only (SB3 DummyVecEnv)", "ours (train_ppo)", "SB3 PPO", "limit"]
+    names = [
+        "env only (gymnasium SyncVectorEnv)",
+        "env only (SB3 DummyVecEnv)",
+        "ours (train_ppo)",
+        "SB3 PPO",
+        "limit",
+        "synchronous bound",
+    ]
     rates: dict[str, list[float]] = {k: [] for k in names}
     samples: list[float] = []
+    acting: list[float] = []
     sizes: dict[str, int] = {}
     t0 = time.perf_counter()
     for rep in range(args.repeats):
@@ -259,6 +290,9 @@ def main() -> None:
         s = compute_limit(args.limit_iters, seed=rep)
         samples.append(s)
         rates[names[4]].append(s / EPOCHS)
+        acting.append(acting_rate(4 * args.limit_iters, seed=rep))
+        # one env step costs at least: stepping it, acting on it, and its share of the update
+        rates[names[5]].append(1.0 / (1.0 / rates[names[0]][-1] + 1.0 / acting[-1] + EPOCHS / s))
         print(
             f"repeat {rep + 1}/{args.repeats}: "
             + ", ".join(f"{k.split(' (')[0] if k.startswith('env') else k} {v[-1]:.0f}" for k, v in rates.items())
@@ -276,6 +310,10 @@ def main() -> None:
     )
     print(f"parameters: ours {sizes['ours']:,}, SB3 {sizes['SB3']:,}")
     print(f"limit: fwd+bwd+Adam {statistics.median(samples):.0f} samples/s / {EPOCHS} epochs")
+    print(f"acting: forward without gradients {statistics.median(acting):.0f} samples/s at batch {NUM_ENVS}")
+    print(
+        "synchronous bound: 1 / (1/env + 1/acting + epochs/fwd+bwd), what a PPO that only steps, acts and updates gets"
+    )
     print()
     print(f"{'':40s} {'steps/s':>9s} {'min':>9s} {'max':>9s}")
     for k in names:
@@ -285,6 +323,8 @@ def main() -> None:
     print(f"ours / SB3:   {o / s:.2f}")
     print(f"ours / limit: {o / lim:.2f}")
     print(f"SB3 / limit:  {s / lim:.2f}")
+    bound = med["synchronous bound"]
+    print(f"ours / synchronous bound: {o / bound:.2f}; synchronous bound / limit: {bound / lim:.2f}")
     print(f"total time: {time.perf_counter() - t0:.0f} s")
 
 
