@@ -27,6 +27,12 @@
 # The manager (its Q-network, the discovered abstract states and their start states) is carried
 # over unchanged. On the command line this is
 # `flatland-train --distill-from STATE_RUN --inputs vision+proprio --out PIXEL_RUN`.
+#
+# DAgger can go on from an earlier student: `--init-from PIXEL_RUN` starts each student from that
+# run's worker. `--distill-own-starts 100` also runs that run's own sequence on 100 fresh layouts and
+# adds the states it reaches at each node to the teacher's start states there. A student's next
+# macro-step begins where the *student* left the world, not where the teacher would have.
+# `--distill-processes 2` distils two macro-steps at once, one per core.
 
 # %%
 import os
