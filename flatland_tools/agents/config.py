@@ -50,6 +50,10 @@ class HRLConfig:
     """One target-to-goal worker per abstract state (the tool built there) instead of one for all:
     dragging with a T and with an L are different skills, and training one network at every node
     would make each tool's practice disturb the others'."""
+    warm_start_goal_workers: bool = True
+    """With `node_specific_goal_workers`: a new node's target-to-goal worker starts as a copy of the
+    most-trained one so far (what moving a target with a tool has in common carries over; from
+    scratch, each node's short training never got a drag going in a run of 369 decisions)."""
     goal_approach_scale: float = 5.0
     """Worker reward per metre the nearest tool magnet gains on the target in the target-to-goal
     macro-step (0 = the paper's reward, which pays only once the target moves)."""

@@ -105,12 +105,16 @@ class HRLTrainer:
         return macro.label
 
     def worker(self, macro: MacroStep, node: Node | None = None) -> Worker:
-        """`macro`'s worker (for `node`, see `worker_key`), created on first use."""
+        """`macro`'s worker (for `node`, see `worker_key`), created on first use (a node-specific goal
+        worker as a copy of the most-trained worker of the same macro-step, see `warm_start_goal_workers`)."""
         key = self.worker_key(macro, node)
         if key not in self.workers:
             env = make_subtask_env(self.config, macro, None)
             net = make_worker_net(self.config, env)
             env.close()
+            siblings = [w for w in self.workers.values() if w.macro == macro and w.steps > 0]
+            if key != macro.label and self.config.warm_start_goal_workers and siblings:
+                net.load_state_dict(max(siblings, key=lambda w: w.steps).net.state_dict())
             cfg = self.config.ppo
             optimizer = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate, eps=cfg.adam_eps)
             self.workers[key] = Worker(macro, net, optimizer)

@@ -172,3 +172,21 @@ def test_plan_follows_the_most_reliable_reached_transitions() -> None:
     trainer.reached[(root, 0)] = (a, 0.5)  # now root -> b -> a is the safer way to a
     assert trainer.planned_sequence() == [steps[1], steps[2], steps[4]]
     assert trainer.sequence() == trainer.planned_sequence()
+
+
+@pytest.mark.parametrize("warm", [True, False])
+def test_a_new_nodes_goal_worker_starts_from_the_most_trained_one(warm: bool) -> None:
+    trainer = HRLTrainer(
+        profile_config("smoke", inputs="state", node_specific_goal_workers=True, warm_start_goal_workers=warm)
+    )
+    goal = next(m for m in trainer.macro_steps if m.kind == "goal")
+    root = trainer.root
+    other = (*root[:-2], 1, 0)
+    little, much = trainer.worker(goal, root), trainer.worker(goal, (*root[:-3], 1, 0, 0))
+    little.steps, much.steps = 10, 1000
+    with torch.no_grad():
+        for p in much.net.parameters():
+            p.add_(1.0)
+    new = trainer.worker(goal, other)
+    same = all(torch.equal(a, b) for a, b in zip(new.net.parameters(), much.net.parameters(), strict=True))
+    assert same == warm and new.steps == 0 and len(trainer.workers) == 3
