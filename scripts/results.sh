@@ -6,8 +6,8 @@
 #   bash scripts/results.sh [NAME=VALUE ...]        e.g.  bash scripts/results.sh EPISODES=20
 #
 # NAME (also read from the environment):
-#   RUNS_VP   hierarchical runs, vision+proprio, on pymunk   (default runs/distilled-vision_proprio-s1)
-#   RUNS_V    hierarchical runs, vision only, on pymunk      (default runs/distilled-vision-s1)
+#   RUNS_VP   hierarchical runs, vision+proprio, on pymunk   (default runs/distilled3-vision_proprio-s1)
+#   RUNS_V    hierarchical runs, vision only, on pymunk      (default runs/distilled3-vision-s1)
 #   RUNS_S    hierarchical runs, state input (the teachers)  (default runs/quick-state-s1)
 #   FLAT_RUN  flat PPO baseline run (flatland-train --baseline flat) (default runs/flat-quick-state-s0)
 #   FT_RUN    a run fine-tuned on PyBullet (flatland-train --backend pybullet --init-from RUN)
@@ -35,8 +35,8 @@ for arg in "$@"; do
     *) echo "error: unknown argument '$arg'; $usage" >&2; exit 2 ;;
   esac
 done
-RUNS_VP=${RUNS_VP-runs/distilled-vision_proprio-s1}
-RUNS_V=${RUNS_V-runs/distilled-vision-s1}
+RUNS_VP=${RUNS_VP-runs/distilled3-vision_proprio-s1}
+RUNS_V=${RUNS_V-runs/distilled3-vision-s1}
 RUNS_S=${RUNS_S-runs/quick-state-s1}
 FLAT_RUN=${FLAT_RUN-runs/flat-quick-state-s0}
 FT_RUN=${FT_RUN-runs/quick-state-s1-ft-pybullet}
