@@ -297,16 +297,11 @@ def _init_from(args: argparse.Namespace, runs: Any) -> tuple[Any, Path]:
 
 def _distill_from(args: argparse.Namespace, runs: Any) -> tuple[Any, Path]:
     """A pixel-input trainer distilled from --distill-from's state-input run, saved in --out."""
-    from flatland_tools.agents.checkpoint import load_trainer, trainer_state_dict
+    from flatland_tools.agents.checkpoint import trainer_state_dict
     from flatland_tools.agents.distill import DistillConfig, distill_trainer
 
     source: Path = args.distill_from
-    if not source.is_dir():
-        _fail(f"--distill-from {source} does not exist (pass a flatland-train run directory)")
-    try:
-        teacher = load_trainer(runs.load_checkpoint(source), f"checkpoint {source / runs.CHECKPOINT}")
-    except (runs.RunDirError, ValueError, KeyError, TypeError) as exc:
-        _fail(f"--distill-from {source}: {exc}")
+    teacher = _load_run_trainer(source, "--distill-from", "a flatland-train run directory", runs)
     if teacher.config.inputs != "state":
         _fail(
             f"--distill-from {source} was trained with inputs={teacher.config.inputs}; the teacher needs inputs=state"
@@ -340,19 +335,24 @@ def _distill_from(args: argparse.Namespace, runs: Any) -> tuple[Any, Path]:
     return trainer, out
 
 
-def _distill_students(args: argparse.Namespace, runs: Any, inputs: str) -> Any:
-    """The earlier distilled run (--init-from with --distill-from) whose workers DAgger goes on from, or None."""
+def _load_run_trainer(source: Path, flag: str, expected: str, runs: Any) -> Any:
+    """The `HRLTrainer` saved in run directory `source` (passed as `flag`), or exit 2 naming it."""
     from flatland_tools.agents.checkpoint import load_trainer
 
+    if not source.is_dir():
+        _fail(f"{flag} {source} does not exist (pass {expected})")
+    try:
+        return load_trainer(runs.load_checkpoint(source), f"checkpoint {source / runs.CHECKPOINT}")
+    except (runs.RunDirError, ValueError, KeyError, TypeError) as exc:
+        _fail(f"{flag} {source}: {exc}")
+
+
+def _distill_students(args: argparse.Namespace, runs: Any, inputs: str) -> Any:
+    """The earlier distilled run (--init-from with --distill-from) whose workers DAgger goes on from, or None."""
     source: Path | None = args.init_from
     if source is None:
         return None
-    if not source.is_dir():
-        _fail(f"--init-from {source} does not exist (pass an earlier --distill-from run directory)")
-    try:
-        students = load_trainer(runs.load_checkpoint(source), f"checkpoint {source / runs.CHECKPOINT}")
-    except (runs.RunDirError, ValueError, KeyError, TypeError) as exc:
-        _fail(f"--init-from {source}: {exc}")
+    students = _load_run_trainer(source, "--init-from", "an earlier --distill-from run directory", runs)
     if students.config.inputs != inputs:
         _fail(
             f"--init-from {source} was trained with inputs={students.config.inputs} but --inputs {inputs} was "
