@@ -8,6 +8,11 @@ trained by regression on everything labelled so far (DAgger, Ross et al. 2011). 
 round the teacher's action is executed with probability ``beta`` so the student sees the states
 of successful runs before it can reach them itself.
 
+DAgger can go on from an earlier distilled run (`distill_trainer(..., students=...)`), and then also
+from where that run's own students leave the world (`DistillConfig.own_episodes`, see
+`own_start_states`): in evaluation a student's macro-step starts from the previous *student's* end
+states, which the teacher's start states only approximate.
+
 Nothing here is scripted: the teacher is the learned state-input hierarchy, and the manager (its
 macro-step sequence, Q-values, discovered nodes and start states) is carried over unchanged.
 """
