@@ -52,8 +52,8 @@ class HRLConfig:
     would make each tool's practice disturb the others'."""
     warm_start_goal_workers: bool = True
     """With `node_specific_goal_workers`: a new node's target-to-goal worker starts as a copy of the
-    most-trained one so far (what moving a target with a tool has in common carries over; from
-    scratch, each node's short training never got a drag going in a run of 369 decisions)."""
+    most-trained one so far, so what moving a target with a tool has in common can carry over. Not
+    shown to help yet: seed 4 found no goal from scratch (371 decisions) nor with it (538)."""
     goal_approach_scale: float = 5.0
     """Worker reward per metre the nearest tool magnet gains on the target in the target-to-goal
     macro-step (0 = the paper's reward, which pays only once the target moves)."""

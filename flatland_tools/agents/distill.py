@@ -224,19 +224,10 @@ def own_start_states(trainer: HRLTrainer, episodes: int, seed: int) -> dict[Node
     """Run `trainer`'s sequence greedily with its own workers on `episodes` fresh layouts (seeds
     ``seed + i``) and keep, for each abstract state along the sequence, the world states reached there
     (until the first failed macro-step): the start states its next macro-step meets in evaluation."""
-    from flatland_tools.agents.evaluate import LearnedWorker
-    from flatland_tools.envs import ManagerEnv
+    from flatland_tools.agents.evaluate import LearnedWorker, manager_env
 
     config, sequence = trainer.config, trainer.sequence()
-    worker = LearnedWorker(trainer.workers, config.frame_stack, trainer.worker_key)
-    env = ManagerEnv(
-        scene=config.scene,
-        backend=config.backend,
-        inputs=config.inputs,
-        worker=worker,
-        max_worker_steps=config.worker_max_steps,
-        max_macro_steps=max(1, len(sequence)),
-    )
+    env = manager_env(config, LearnedWorker(trainer.workers, config.frame_stack, trainer.worker_key), len(sequence))
     index = {m: i for i, m in enumerate(env.macro_steps)}
     states: dict[Node, list[WorldState]] = {}
     for episode in range(episodes):

@@ -95,6 +95,26 @@ class EvalResult:
         return {k: v for k, v in self.__dict__.items()}
 
 
+def manager_env(
+    config: HRLConfig,
+    worker: WorkerPolicy | None,
+    max_macro_steps: int,
+    backend: str | None = None,
+    camera: str = "schematic",
+    max_worker_steps: int | None = None,
+) -> ManagerEnv:
+    """A `ManagerEnv` of `config`'s scene and inputs (backend and worker step cap: `config`'s by default)."""
+    return ManagerEnv(
+        scene=config.scene,
+        backend=backend or config.backend,
+        inputs=config.inputs,
+        camera=camera,
+        worker=worker,
+        max_worker_steps=max_worker_steps or config.worker_max_steps,
+        max_macro_steps=max(1, max_macro_steps),
+    )
+
+
 def evaluate_sequence(
     config: HRLConfig,
     sequence: list[MacroStep],
@@ -111,15 +131,7 @@ def evaluate_sequence(
     retrying a failed macro-step up to `retries` times while the abstract state is unchanged."""
     if retries < 0:
         raise ValueError(f"retries must be >= 0, got {retries}")
-    env = ManagerEnv(
-        scene=config.scene,
-        backend=backend or config.backend,
-        inputs=config.inputs,
-        camera=camera,
-        worker=worker,
-        max_worker_steps=max_worker_steps or config.worker_max_steps,
-        max_macro_steps=max(1, len(sequence) * (1 + retries)),
-    )
+    env = manager_env(config, worker, len(sequence) * (1 + retries), backend, camera, max_worker_steps)
     index = {m: i for i, m in enumerate(env.macro_steps)}
     groups = subtask_groups(sequence)
     reached = np.zeros(len(groups))
