@@ -9,13 +9,16 @@ with proprio, FC 512, shared trunk, Gaussian actor and critic heads). Prints the
 * env only: the 8-env vector env with random actions (gymnasium `SyncVectorEnv`, and SB3's
   `DummyVecEnv` with the image reshaped to (84, 84, 12));
 * ours: `flatland_tools.agents.ppo.train_ppo` with `WorkerNet`;
+* ours, overlapped: `flatland_tools.agents.overlapped_ppo.OverlappedPPO`, the same PPO with the envs
+  and acting in a second process while this one updates (policy lag of one update; two cores);
 * SB3: `PPO("MultiInputPolicy")` with an equivalent features extractor, timing `model.learn` only;
 * limit: forward + backward + Adam samples/s of `WorkerNet` on minibatches of 256 random stacked
   observations, divided by the 4 epochs: the steps/s of a PPO whose env and acting were free;
 * synchronous bound: the steps/s of a PPO that does nothing but step the env, act (a forward pass
   without gradients on 8 observations, measured here too) and update, one after the other;
 
-and the ratios ours/SB3, ours/limit and SB3/limit.
+and the ratios ours/SB3, ours/limit and SB3/limit, for synchronous and overlapped PPO. The
+synchronous rows use one core; the overlapped row uses two (one torch thread in each process).
 
     .venv/bin/python benchmarks/train_throughput.py [--steps 8192] [--repeats 3] [--threads 1]
 """
@@ -40,6 +43,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from torch import nn
 
 from flatland_tools.agents.networks import WorkerNet, nature_cnn
+from flatland_tools.agents.overlapped_ppo import OverlappedPPO
 from flatland_tools.agents.ppo import PPOConfig, make_vec_env, ppo_loss, train_ppo
 from flatland_tools.envs import FrameStackImage, SubtaskEnv
 
@@ -132,18 +136,21 @@ def env_only_sb3(steps: int) -> float:
     return r
 
 
+PPO_CONFIG = PPOConfig(
+    num_envs=NUM_ENVS,
+    num_steps=NUM_STEPS,
+    update_epochs=EPOCHS,
+    minibatch_size=MINIBATCH,
+    anneal_lr=False,
+    learning_rate=LR,
+    adam_eps=ADAM_EPS,
+)
+
+
 def ours(steps: int) -> tuple[float, int]:
     envs = make_vec_env(make_env, NUM_ENVS)
     net = WorkerNet.from_spaces(envs.single_observation_space, envs.single_action_space)
-    cfg = PPOConfig(
-        num_envs=NUM_ENVS,
-        num_steps=NUM_STEPS,
-        update_epochs=EPOCHS,
-        minibatch_size=MINIBATCH,
-        anneal_lr=False,
-        learning_rate=LR,
-        adam_eps=ADAM_EPS,
-    )
+    cfg = PPO_CONFIG
     out: dict = {}
 
     def run() -> int:
@@ -153,6 +160,15 @@ def ours(steps: int) -> tuple[float, int]:
     r = timed(run)
     envs.close()
     return r, n_params(net)
+
+
+def ours_overlapped(steps: int) -> float:
+    """Like `ours`, timing `learn` only: the collector process and its envs are built before."""
+    env = make_env()
+    net = WorkerNet.from_spaces(env.observation_space, env.action_space)
+    env.close()
+    with OverlappedPPO(make_env, net, PPO_CONFIG) as ppo:
+        return timed(lambda: int(ppo.learn(steps)["global_step"]))
 
 
 def sb3(steps: int) -> tuple[float, int]:
@@ -271,6 +287,7 @@ def main() -> None:
         "env only (gymnasium SyncVectorEnv)",
         "env only (SB3 DummyVecEnv)",
         "ours (train_ppo)",
+        "ours, overlapped (2 processes)",
         "SB3 PPO",
         "limit",
         "synchronous bound",
@@ -285,14 +302,15 @@ def main() -> None:
         rates[names[1]].append(env_only_sb3(args.env_steps))
         r, sizes["ours"] = ours(args.steps)
         rates[names[2]].append(r)
+        rates[names[3]].append(ours_overlapped(args.steps))
         r, sizes["SB3"] = sb3(args.steps)
-        rates[names[3]].append(r)
+        rates[names[4]].append(r)
         s = compute_limit(args.limit_iters, seed=rep)
         samples.append(s)
-        rates[names[4]].append(s / EPOCHS)
+        rates[names[5]].append(s / EPOCHS)
         acting.append(acting_rate(4 * args.limit_iters, seed=rep))
         # one env step costs at least: stepping it, acting on it, and its share of the update
-        rates[names[5]].append(1.0 / (1.0 / rates[names[0]][-1] + 1.0 / acting[-1] + EPOCHS / s))
+        rates[names[6]].append(1.0 / (1.0 / rates[names[0]][-1] + 1.0 / acting[-1] + EPOCHS / s))
         print(
             f"repeat {rep + 1}/{args.repeats}: "
             + ", ".join(f"{k.split(' (')[0] if k.startswith('env') else k} {v[-1]:.0f}" for k, v in rates.items())
@@ -320,8 +338,9 @@ def main() -> None:
         print(f"{k:40s} {med[k]:9.0f} {min(rates[k]):9.0f} {max(rates[k]):9.0f}")
     print()
     o, s, lim = med["ours (train_ppo)"], med["SB3 PPO"], med["limit"]
-    print(f"ours / SB3:   {o / s:.2f}")
-    print(f"ours / limit: {o / lim:.2f}")
+    ov = med["ours, overlapped (2 processes)"]
+    print(f"ours / SB3:   {o / s:.2f}   overlapped / SB3:   {ov / s:.2f}")
+    print(f"ours / limit: {o / lim:.2f}   overlapped / limit: {ov / lim:.2f}")
     print(f"SB3 / limit:  {s / lim:.2f}")
     bound = med["synchronous bound"]
     print(f"ours / synchronous bound: {o / bound:.2f}; synchronous bound / limit: {bound / lim:.2f}")

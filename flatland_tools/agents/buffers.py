@@ -106,6 +106,16 @@ class RolloutBuffer:
         self.advantages = torch.zeros(lead, **f32)
         self.returns = torch.zeros(lead, **f32)
 
+    def share_memory_(self) -> RolloutBuffer:
+        """Move every tensor to shared memory (in place), so another process can fill the buffer."""
+        for value in vars(self).values():
+            if isinstance(value, torch.Tensor):
+                value.share_memory_()
+            elif isinstance(value, dict):
+                for tensor in value.values():
+                    tensor.share_memory_()
+        return self
+
     def set_obs(self, t: int, obs: Any) -> None:
         """Store the batched observation (numpy or torch, dict or array) at step ``t``."""
         _assign(self.obs, t, obs)

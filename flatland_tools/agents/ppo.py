@@ -329,7 +329,7 @@ def collect_rollout(
             carry.prev_done = term | trunc
 
         next_value = net.get_value(obs_to_tensor(next_obs, device)).float()
-        buf.advantages, buf.returns = compute_gae(
+        advantages, returns = compute_gae(
             buf.rewards,
             buf.values,
             buf.terminations,
@@ -339,6 +339,8 @@ def collect_rollout(
             gae_lambda,
             buf.final_values if mode == AutoresetMode.SAME_STEP else None,
         )
+        buf.advantages.copy_(advantages)  # in place: the buffer may live in shared memory
+        buf.returns.copy_(returns)
     carry.next_obs = next_obs
     return carry
 
