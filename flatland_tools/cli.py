@@ -98,6 +98,11 @@ def _train_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on 2 shared cores)")
     p.add_argument("--no-eval", action="store_true", help="skip the evaluation at the end")
     p.add_argument(
+        "--stop-at-goal",
+        action="store_true",
+        help="end the manager's decisions at the first one that brings the target home (then --polish, if given)",
+    )
+    p.add_argument(
         "--polish",
         type=int,
         default=0,
@@ -421,7 +426,11 @@ def _run_training(trainer: Any, config: Any, out: Path, args: Any, runs: Any) ->
 
     try:
         while trainer.iteration < config.iterations:
-            record(trainer.step())
+            metrics = trainer.step()
+            record(metrics)
+            if args.stop_at_goal and metrics["goal"]:
+                print(f"\nfirst goal at decision {trainer.iteration}; stopping (--stop-at-goal)")
+                break
         if args.polish:
             trainer.polish(args.polish, record)
             runs.save_checkpoint(out, state_dict(trainer))

@@ -331,3 +331,21 @@ def test_distill_from_needs_a_state_teacher(tmp_path: Path, capsys: pytest.Captu
         train_main(["--distill-from", str(tmp_path), "--inputs", "state", "--out", str(tmp_path / "x")])
     assert "pixel workers" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_stop_at_goal_ends_the_decisions_at_the_first_goal(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from flatland_tools.agents.hrl import HRLTrainer
+
+    real_step = HRLTrainer.step
+
+    def step_with_goal_at_2(self: HRLTrainer) -> dict:
+        metrics = real_step(self)
+        metrics["goal"] = metrics["goal"] or self.iteration == 2  # as if decision 2 brought the target home
+        return metrics
+
+    monkeypatch.setattr(HRLTrainer, "step", step_with_goal_at_2)
+    out = tmp_path / "run"
+    flags = ["--profile", "smoke", "--inputs", "state", "--iterations", "5", "--stop-at-goal", "--no-eval"]
+    train_main([*flags, "--out", str(out)])
+    assert json.loads((out / runs.SUMMARY).read_text())["iterations"] == 2
+    assert len(runs.read_metrics(out)) == 2
