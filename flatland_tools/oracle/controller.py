@@ -23,117 +23,28 @@ free magnets close enough to weld by accident or sweep a held tool through the t
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import numpy as np
 
+from flatland_tools.oracle.drag import DragMixin
+from flatland_tools.oracle.geometry import GeometryMixin
 from flatland_tools.oracle.kinematics import ArmModel, _heading, _rotate, _unit, _wrap, dls_rates
+from flatland_tools.oracle.stages import (
+    MARGIN,
+    PRE_DISTANCE,
+    Goal,
+    GoalFn,
+    Snapshot,
+    Stage,
+    fixed,
+)
 from flatland_tools.spec import layout
 from flatland_tools.world import GOAL, PAIR, MacroStep, World
-
-CLEARANCE = 0.06
-"""Closest a free magnet may pass another free magnet it could weld to, metres."""
-PRE_DISTANCE = 0.08
-"""How far before a magnet an approach starts, metres."""
-MARGIN = 0.05
-"""Joint-limit margin kept by planned poses, radians."""
-PULL_STEP = 0.03
-"""How far the target is pushed per control step while dragging, metres."""
-DOWN = np.array([0.0, -1.0])
-
-
-# -- a read of the world ----------------------------------------------------------------------------
-
-
-@dataclass
-class Snapshot:
-    """What the oracle reads from the `World` each control step (metres, radians)."""
-
-    q: np.ndarray
-    """Joint angles (n_joints,)."""
-    wrist: np.ndarray
-    """Measured last-link frame origins (n_arms, 2)."""
-    phi: np.ndarray
-    """Measured last-link angles (n_arms,)."""
-    magnets: np.ndarray
-    """Magnet centres (n_magnets, 2)."""
-    busy: np.ndarray
-    """Whether each magnet is welded (n_magnets,)."""
-    target: np.ndarray
-    """Target pose (3,)."""
-    tools: dict[str, np.ndarray]
-    """Tool name -> pose (3,)."""
-    held: list[frozenset[str]]
-    """For each arm, the tools welded to it (directly or through other tools)."""
-    holders: dict[str, tuple[int, ...]]
-    """Tool name -> the arms holding it."""
-    connections: tuple[tuple[str, str], ...]
-
-    def to_local(self, arm: int, points: np.ndarray) -> np.ndarray:
-        return _rotate(np.asarray(points) - self.wrist[arm], -self.phi[arm])
-
-    def to_world(self, arm: int, local: np.ndarray) -> np.ndarray:
-        return self.wrist[arm] + _rotate(np.asarray(local), self.phi[arm])
-
-
-@dataclass
-class Goal:
-    """Bring `local` (a point fixed to the arm's last link) to `point` with the link at angle `phi`."""
-
-    local: np.ndarray
-    point: np.ndarray
-    phi: float
-    tol: float = 0.01
-    """Position tolerance, metres."""
-    tol_phi: float = 0.05
-    """Angle tolerance, radians."""
-    speed: float = 0.05
-    """Largest carrot advance per control step, metres."""
-
-
-GoalFn = Callable[[Snapshot], dict[int, Goal] | None]
-
-
-@dataclass
-class Stage:
-    """Goals pursued together until all are reached (or `max_steps` pass); arms without one hold still."""
-
-    goals: GoalFn
-    """Snapshot -> arm index -> goal; None asks for a new plan."""
-    joints: dict[int, np.ndarray] = field(default_factory=dict)
-    """Arm index -> joint angles to drive to directly (parking)."""
-    max_steps: int = 80
-    steps: int = 0
-
-
-def _fixed(goals: dict[int, Goal]) -> GoalFn:
-    return lambda snap: goals
-
-
-@dataclass(frozen=True, eq=False)
-class Rake:
-    """How a held assembly covers the target, in the carrying arm's last-link frame (metres)."""
-
-    arm: int
-    joint: np.ndarray
-    """Where the raking tool is attached (the hand, or the weld to the handle)."""
-    axis: np.ndarray
-    """Unit vector along the raking tool, from the joint towards its free end."""
-    normal: np.ndarray
-    """Unit normal from the raking tool towards the target's side."""
-    reach: float
-    """Length of the tool from the joint to the free end, metres."""
-    wall: bool
-    """A handle stands at the joint on the target's side (a T): pulls may lean along `axis`."""
-    thickness: float
-    """Half thickness of the raking tool (magnet discs included), metres."""
-
 
 # -- the oracle ------------------------------------------------------------------------------------
 
 
-class Oracle:
+class Oracle(GeometryMixin, DragMixin):
     """Scripted controller for every macro-step of `world.macro_steps`.
 
     `act(step)` is a function of the world state plus a small plan cache, rebuilt whenever the
@@ -317,7 +228,7 @@ class Oracle:
             stages = self._plan_pair(step.a, step.b, snap)
         elif step.kind == GOAL:
             stages = self._plan_goal(snap)
-        self._stages = stages or [Stage(_fixed({}))]
+        self._stages = stages or [Stage(fixed({}))]
 
     def _plan_pair(self, a: str, b: str, snap: Snapshot) -> list[Stage] | None:
         if "target" in (a, b):
@@ -330,169 +241,6 @@ class Oracle:
             hand, magnet = (site_a, site_b) if site_a.kind == layout.HAND else (site_b, site_a)
             return self._plan_grasp(self.arm_index[hand.owner], magnet.name, snap)
         return self._plan_join(a, b, snap)
-
-    # -- geometry of what the arms carry ------------------------------------------------------------
-
-    def _assemblies(self, connections: tuple[tuple[str, str], ...]) -> tuple[list[frozenset[str]], dict]:
-        parent: dict[str, str] = {}
-
-        def find(x: str) -> str:
-            while parent.setdefault(x, x) != x:
-                x = parent[x]
-            return x
-
-        for a, b in connections:
-            parent[find(self.sites[self.site_index[a]].owner)] = find(self.sites[self.site_index[b]].owner)
-        groups: dict[str, set[str]] = {}
-        for owner in [a.name for a in self.arms] + list(self._tool_specs):
-            groups.setdefault(find(owner), set()).add(owner)
-        held = [frozenset(t for t in groups[find(a.name)] if t in self._tool_specs) for a in self.arms]
-        holders = {t: tuple(i for i, tools in enumerate(held) if t in tools) for t in self._tool_specs}
-        return held, holders
-
-    def _carrier(self, magnet: str, snap: Snapshot) -> int | None:
-        """The arm that moves `magnet` (its own hand, or the first arm holding its tool)."""
-        site = self.sites[self.site_index[magnet]]
-        if site.kind == layout.HAND:
-            return self.arm_index[site.owner]
-        arms = snap.holders[site.owner]
-        return arms[0] if arms else None
-
-    def _segments(self, tools: frozenset[str], snap: Snapshot) -> list[tuple[np.ndarray, np.ndarray]]:
-        out = []
-        for name in tools:
-            x, y, angle = snap.tools[name]
-            half = self._tool_specs[name].length / 2 * _unit(angle)
-            out.append((np.array([x, y]) - half, np.array([x, y]) + half))
-        return out
-
-    def _body_samples(self, tools: frozenset[str], snap: Snapshot, spacing: float = 0.02) -> np.ndarray:
-        """Points along the held tools' axes (n, 2), world frame."""
-        pts = [np.zeros((0, 2))]
-        for a, b in self._segments(tools, snap):
-            n = max(2, int(np.linalg.norm(b - a) / spacing) + 1)
-            pts.append(a + np.linspace(0.0, 1.0, n)[:, None] * (b - a))
-        return np.vstack(pts)
-
-    def _tool_half_width(self, tools: frozenset[str]) -> float:
-        widths = [self._tool_specs[t].width / 2 for t in tools]
-        return max([self.radius, *widths])
-
-    def _free_magnets(self, snap: Snapshot, exclude: set[int]) -> np.ndarray:
-        return np.array([i for i in range(len(self.sites)) if not snap.busy[i] and i not in exclude], dtype=int)
-
-    def _could_weld(self, i: int, j: int) -> bool:
-        a, b = self.sites[i].name, self.sites[j].name
-        return (a, b) in self.compatible or (b, a) in self.compatible
-
-    # -- path checks -------------------------------------------------------------------------------
-
-    def _path_clear(self, snap: Snapshot, arm: int, frames: list, allowed: set[int]) -> bool:
-        """Whether moving arm `arm` (and what it carries) through `frames` keeps free magnets that
-        could weld `CLEARANCE` apart (a pair of magnets both in `allowed` excepted) and keeps its
-        tools off the target."""
-        if not frames:
-            return False
-        tools = snap.held[arm]
-        moving = [self.site_index[f"{self.arms[arm].name}.hand"]]
-        moving += [m for t in tools for m in self._tool_magnets[t]]
-        moving = [m for m in moving if not snap.busy[m]]
-        static = [m for m in self._free_magnets(snap, set(moving)) if self.sites[m].owner not in tools]
-        weld = np.array(
-            [[self._could_weld(m, o) and not {m, o} <= allowed for o in static] for m in moving], dtype=bool
-        ).reshape(len(moving), len(static))
-        wrists = np.array([f[0] for f in frames])
-        phis = np.array([f[1] for f in frames])
-        if weld.any() and len(frames) > 1:
-            local = snap.to_local(arm, snap.magnets[moving])
-            track = wrists[:, None, :] + _rotate(local[None, :, :], phis[:, None])
-            a, b = track[:-1, :, None, :], track[1:, :, None, :]
-            p = snap.magnets[static][None, None, :, :]
-            ab = b - a
-            t = np.clip(np.sum((p - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-12), 0.0, 1.0)
-            close = np.linalg.norm(p - (a + t[..., None] * ab), axis=-1) < CLEARANCE
-            # a pair touching now without a weld was just released: the world blocks it until it
-            # separates, so only coming back counts
-            gap = np.linalg.norm(snap.magnets[moving][:, None, :] - snap.magnets[static][None, :, :], axis=-1)
-            released = gap < 2 * self.radius
-            apart = np.cumsum(~close, axis=0) > 0
-            returned = np.concatenate([np.zeros_like(apart[:1]), apart[:-1]]) & close
-            if np.any(weld & np.where(released, returned, close)):
-                return False
-        if tools:
-            body = snap.to_local(arm, self._body_samples(tools, snap))
-            placed = wrists[:, None, :] + _rotate(body[None, :, :], phis[:, None])
-            if self._hits_target(placed.reshape(-1, 2), snap.target, self._tool_half_width(tools) + 0.03):
-                return False
-        return True
-
-    def _overlaps_target(self, points: np.ndarray, target: np.ndarray, pad: float) -> np.ndarray:
-        """Mask over leading axes: some point (..., n, 2) lies within the target box grown by `pad`."""
-        rel = _rotate(points - target[:2], -target[2])
-        half = self.spec.target.size / 2 + pad
-        return np.any((np.abs(rel[..., 0]) < half) & (np.abs(rel[..., 1]) < half), axis=-1)
-
-    def _hits_target(self, points: np.ndarray, target: np.ndarray, pad: float) -> bool:
-        return bool(self._overlaps_target(points, target, pad))
-
-    def _in_arena(self, points: np.ndarray, pad: float) -> np.ndarray:
-        """Mask over leading axes: every point (..., n, 2) at least `pad` inside the walls."""
-        w, h = self.spec.arena.width, self.spec.arena.height
-        x, y = points[..., 0], points[..., 1]
-        return np.all((x >= pad) & (x <= w - pad) & (y >= pad) & (y <= h - pad), axis=-1)
-
-    def _route(
-        self,
-        snap: Snapshot,
-        arm: int,
-        local: np.ndarray,
-        goal: tuple,
-        allowed: set[int],
-        lead_in: np.ndarray | None = None,
-        **kwargs,
-    ) -> tuple[list[Goal], bool]:
-        """Goals moving `local` from where it is to `goal` = (point, angle), via a waypoint if the
-        direct move is not clear (`lead_in`, a unit vector: first try arriving along it), and
-        whether the route found is clear; the last goal is `goal`."""
-        model = self.arms[arm]
-        q0 = snap.q[model.joints]
-        final = Goal(local, goal[0], goal[1], **kwargs)
-        frames, _ = self._motion(model, q0, final)
-        if self._path_clear(snap, arm, frames, allowed):
-            return [final], True
-        start = snap.to_world(arm, local)
-        vias = self._via_candidates(start, goal[0], model)
-        if lead_in is not None:
-            vias = [goal[0] - d * lead_in for d in (0.15, 0.25)] + vias
-        turn = float(_wrap(goal[1] - snap.phi[arm]))
-        for via in vias:
-            if not self._in_arena(via[None, :], 0.08):
-                continue
-            for angle in (goal[1], snap.phi[arm] + turn / 2):
-                mid = Goal(local, via, float(angle), tol=0.03, tol_phi=0.3)
-                _, ok = model.solve(via - _rotate(local, mid.phi), np.array([mid.phi]), MARGIN)
-                if not ok.any():
-                    continue
-                first, q_mid = self._motion(model, q0, mid)
-                if q_mid is None or not self._path_clear(snap, arm, first, allowed):
-                    continue
-                second, _ = self._motion(model, q_mid, final)
-                if self._path_clear(snap, arm, second, allowed):
-                    return [mid, final], True
-        return [final], False
-
-    @staticmethod
-    def _via_candidates(start: np.ndarray, end: np.ndarray, arm: ArmModel) -> list[np.ndarray]:
-        """Waypoints to try, nearest detours first: beside the straight line, above and below
-        either end, and pulled back towards the base."""
-        mid = (start + end) / 2
-        along = end - start
-        norm = float(np.linalg.norm(along))
-        perp = np.array([-along[1], along[0]]) / norm if norm > 1e-9 else np.array([0.0, 1.0])
-        out = [mid + s * d * perp for d in (0.1, 0.2, 0.3) for s in (1, -1)]
-        out += [p + np.array([0.0, dy]) for dy in (-0.15, 0.15) for p in (start, end)]
-        out += [arm.base + f * (p - arm.base) for f in (0.7, 0.5) for p in (start, end)]
-        return out
 
     # -- PAIR: a hand grasps a magnet -------------------------------------------------------------
 
@@ -541,7 +289,7 @@ class Oracle:
         def grasp(s: Snapshot) -> dict[int, Goal]:
             return {arm: Goal(local, s.magnets[m].copy(), phi, tol=0.002, speed=0.025)}
 
-        return [Stage(_fixed({arm: g})) for g in goals] + [Stage(grasp)]
+        return [Stage(fixed({arm: g})) for g in goals] + [Stage(grasp)]
 
     def _plan_hands(self, a: str, b: str, snap: Snapshot) -> list[Stage]:
         i, j = self.arm_index[a], self.arm_index[b]
@@ -692,7 +440,7 @@ class Oracle:
         allowed = {m_idx, a_idx}
         if anchor_goal is not None:
             for g in self._route(snap, j, anchor_goal.local, (anchor_goal.point, anchor_goal.phi), allowed)[0]:
-                stages.append(Stage(_fixed({j: g})))
+                stages.append(Stage(fixed({j: g})))
             target_point = anchor_goal.point
         else:
             target_point = snap.magnets[a_idx]
@@ -728,253 +476,3 @@ class Oracle:
             return {arm: plan[0]}
 
         return goals
-
-    # -- GOAL: rake the target home -----------------------------------------------------------------
-
-    def _park_angles(self, arm: ArmModel) -> np.ndarray:
-        """A folded pose on the arm's outer side, out of the way of a drag."""
-        outward = 1.0 if arm.base[0] >= self.spec.arena.width / 2 else -1.0
-        if outward > 0:
-            q = np.array([arm.lower[0] + 0.05, math.radians(150), math.radians(-150)])
-        else:
-            q = np.array([arm.upper[0] - 0.05, math.radians(-150), math.radians(150)])
-        return np.clip(q, arm.lower + 0.02, arm.upper - 0.02)
-
-    def _park_stages(self, snap: Snapshot, idle: dict[int, np.ndarray]) -> list[Stage]:
-        """Fold the idle arms away; an arm whose straight fold would sweep its hand over a magnet
-        first backs its hand off along its last link."""
-        retreat: dict[int, Goal] = {}
-        for k, q_park in idle.items():
-            model = self.arms[k]
-            q0 = snap.q[model.joints]
-            if self._path_clear(snap, k, self._joint_frames(model, q0, q_park), set()):
-                continue
-            hand = snap.to_world(k, model.hand)
-            for back in (0.1, 0.2):
-                goal = Goal(model.hand, hand - back * _unit(snap.phi[k]), float(snap.phi[k]), tol=0.02)
-                frames, q_back = self._motion(model, q0, goal)
-                if q_back is not None and self._path_clear(
-                    snap, k, frames + self._joint_frames(model, q_back, q_park), set()
-                ):
-                    retreat[k] = goal
-                    break
-        first = [Stage(_fixed(retreat), max_steps=15)] if retreat else []
-        return [*first, Stage(_fixed({}), joints=idle, max_steps=25)]
-
-    def _joint_frames(self, arm: ArmModel, q0: np.ndarray, q1: np.ndarray, n: int = 16) -> list:
-        """Last-link frames along a straight joint-space move from `q0` to `q1`."""
-        path = q0 + np.linspace(0.0, 1.0, n)[:, None] * (q1 - q0)
-        pts = arm.points(path)
-        return [(pts[k, 1], float(np.sum(path[k]))) for k in range(n)]
-
-    def _rakes(self, arm: int, snap: Snapshot) -> list[Rake]:
-        """Ways the tools held by `arm` can cover the target: each tool, from where it is attached
-        (hand or weld), towards either end that leaves room for the target, on either side."""
-        tools = snap.held[arm]
-        hand = self.site_index[f"{self.arms[arm].name}.hand"]
-        attached: dict[str, list[tuple[int, int]]] = {}
-        for a, b in snap.connections:
-            ia, ib = self.site_index[a], self.site_index[b]
-            for x, y in ((ia, ib), (ib, ia)):
-                if self.sites[x].owner in tools:
-                    attached.setdefault(self.sites[x].owner, []).append((x, y))
-        size = self.spec.target.size
-        thickness = self._tool_half_width(tools)
-        out: list[Rake] = []
-        for name in tools:
-            x, y, angle = snap.tools[name]
-            centre = np.array([x, y])
-            half = self._tool_specs[name].length / 2
-            for own, partner in attached.get(name, []):
-                joint_world = snap.magnets[own]
-                if partner != hand and self.sites[partner].owner not in tools:
-                    continue
-                s_joint = float((joint_world - centre) @ _unit(angle))
-                others = [t for t in tools if t != name]
-                handle = self.sites[partner].owner if self.sites[partner].owner in others else None
-                for direction in (1.0, -1.0):
-                    free = half - direction * s_joint
-                    if free < size + 0.03:
-                        continue
-                    u = direction * _unit(angle)
-                    for side in (1.0, -1.0):
-                        n = side * np.array([-u[1], u[0]])
-                        wall = False
-                        if handle is not None:
-                            hx, hy, _ = snap.tools[handle]
-                            wall = float((np.array([hx, hy]) - joint_world) @ n) > 0.05
-                        out.append(
-                            Rake(
-                                arm=arm,
-                                joint=snap.to_local(arm, joint_world),
-                                axis=_rotate(u, -snap.phi[arm]),
-                                normal=_rotate(n, -snap.phi[arm]),
-                                reach=free,
-                                wall=wall,
-                                thickness=thickness,
-                            )
-                        )
-        return out
-
-    def _support(self, heading: np.ndarray | float, target_angle: float) -> np.ndarray:
-        """Half-extent of the target box along a direction at `heading` (rad), metres."""
-        beta = np.asarray(heading) - target_angle
-        return self.spec.target.size / 2 * (np.abs(np.cos(beta)) + np.abs(np.sin(beta)))
-
-    def _plan_goal(self, snap: Snapshot) -> list[Stage] | None:
-        """Park the idle arms; bring a rake of the held tools below the gap beside the target,
-        up into it, across over the target, then pull (`_pull`). Hooks are tried best first
-        until one has a clear route."""
-        hooks = [
-            h for i in range(len(self.arms)) if snap.held[i] for r in self._rakes(i, snap) for h in self._hook(r, snap)
-        ]
-        if not hooks:
-            return None
-        hooks.sort(key=lambda h: -h[0])
-        idle = {k: self._park[k] for k in range(len(self.arms)) if not snap.held[k]}
-        if idle and not self._parked:
-            self._parked = True  # park first, then plan around the parked arms
-            return [*self._park_stages(snap, idle), Stage(lambda s: None)]
-        chosen = None
-        for _, rake, along, psi in hooks[:8]:
-            _, pre, low, phi = self._hook_at(rake, along, psi, snap.target)
-            route, clear = self._route(snap, rake.arm, rake.joint, (low, phi), set(), tol=0.02, tol_phi=0.08)
-            chosen = chosen or (rake, along, psi, pre, phi, route)
-            if clear:
-                chosen = (rake, along, psi, pre, phi, route)
-                break
-        rake, along, psi, pre, phi, route = chosen
-        arm = rake.arm
-        stages = [Stage(_fixed({arm: g}), joints=idle) for g in route]
-        stages.append(Stage(_fixed({arm: Goal(rake.joint, pre, phi, tol=0.01, tol_phi=0.04, speed=0.04)}), joints=idle))
-        stages.append(Stage(self._slide(rake, along, psi), joints=idle, max_steps=40))
-        stages.append(Stage(self._pull(rake), joints=idle, max_steps=400))
-        return stages
-
-    def _hook_poses(self, rake: Rake, along: np.ndarray, psi: np.ndarray, target: np.ndarray):
-        """For rake angles `psi` (k,) with the target's centre `along` (k,) the rake: the rake joint
-        at the hook (target under the rake), before sliding in, and below that (each (k, 2)), and
-        the last link's angles (k,)."""
-        u = np.column_stack([np.cos(psi), np.sin(psi)])
-        phi = psi - _heading(rake.axis)
-        n = _rotate(rake.normal, phi)
-        h = self._support(np.arctan2(n[:, 1], n[:, 0]), target[2]) + rake.thickness + 0.006
-        hook = target[:2] - along[:, None] * u - h[:, None] * n
-        back = rake.reach + self.radius - along + self._support(psi, target[2]) + 0.03
-        pre = hook - back[:, None] * u
-        return hook, pre, pre + 0.15 * n, phi
-
-    def _hook_at(self, rake: Rake, along: float, psi: float, target: np.ndarray):
-        """`_hook_poses` for one rake angle: hook, pre-hook and low joints (2,) and the link angle."""
-        hook, pre, low, phi = self._hook_poses(rake, np.array([along]), np.array([psi]), target)
-        return hook[0], pre[0], low[0], float(phi[0])
-
-    def _hook(self, rake: Rake, snap: Snapshot) -> list[tuple]:
-        """The best few (score, rake, along, psi) for hooking the target with `rake`."""
-        a_min, a_max = self._along_range(rake)
-        if a_max < a_min:
-            return []
-        along, psi = np.meshgrid(np.linspace(a_min, a_max, 4), np.radians(np.arange(-180.0, 180.0, 5.0)))
-        along, psi = along.ravel(), psi.ravel()
-        poses = self._hook_poses(rake, along, psi, snap.target)
-        phi = poses[3]
-        body = snap.to_local(rake.arm, self._body_samples(snap.held[rake.arm], snap))
-        ok = np.ones(len(psi), dtype=bool)
-        model = self.arms[rake.arm]
-        for joint in poses[:3]:
-            wrist = joint - _rotate(rake.joint, phi)
-            ok &= np.isfinite(model.reach_cost(wrist, phi, snap.q[model.joints], MARGIN))
-            placed = wrist[:, None, :] + _rotate(body[None, :, :], phi[:, None])
-            ok &= self._in_arena(placed, rake.thickness + 0.005) & ~self._overlaps_target(placed, snap.target, 0.003)
-        if not ok.any():
-            return []
-        normals = _rotate(rake.normal, phi)
-        units = np.column_stack([np.cos(psi), np.sin(psi)])
-        quality = self._pull_quality(rake, normals, units)
-        score = np.where(ok, quality + 0.1 * along / a_max, -np.inf)
-        best = [int(k) for k in np.argsort(-score)[:4] if np.isfinite(score[k])]
-        return [(float(score[k]), rake, float(along[k]), float(psi[k])) for k in best]
-
-    def _along_range(self, rake: Rake) -> tuple[float, float]:
-        """Where along the rake the target's centre may sit: clear of the joint, under the rake, metres."""
-        half = self.spec.target.size / 2
-        return self.radius + half * math.sqrt(2) + 0.01, rake.reach - half
-
-    @staticmethod
-    def _pull_quality(rake: Rake, n: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """How well pulling straight down works from rake poses with normals `n` and axes `u`
-        (k, 2): the downward part of the rake's push (for a T, of its cage's bisector); 1 is ideal."""
-        if rake.wall:
-            bisector = n + u
-            return (bisector @ DOWN) / np.linalg.norm(bisector, axis=-1)
-        return n @ DOWN
-
-    def _slide(self, rake: Rake, along: float, psi: float) -> GoalFn:
-        def goals(s: Snapshot) -> dict[int, Goal]:
-            hook, _, _, phi = self._hook_at(rake, along, psi, s.target)
-            return {rake.arm: Goal(rake.joint, hook, phi, tol=0.008, tol_phi=0.04, speed=0.03)}
-
-        return goals
-
-    def _cage(self, rake: Rake, centre: np.ndarray, target_angle: float, psis: np.ndarray, along: float, body):
-        """Rake joints (k, 2) and link angles (k,) that put the target's centre at `centre` under the
-        rake at angles `psis` (k,), and which of them the arm reaches with its tools inside the walls."""
-        phis = psis - _heading(rake.axis)
-        us = np.stack([np.cos(psis), np.sin(psis)], axis=1)
-        ns = _rotate(rake.normal, phis)
-        h = self._support(np.arctan2(ns[:, 1], ns[:, 0]), target_angle) + rake.thickness + 0.004
-        joints = centre - along * us - h[:, None] * ns
-        wrists = joints - _rotate(rake.joint, phis)
-        _, ok = self.arms[rake.arm].solve(wrists, phis, 0.02)
-        placed = wrists[:, None, :] + _rotate(body[None, :, :], phis[:, None])
-        ok = ok.any(axis=1) & self._in_arena(placed, rake.thickness + 0.003)
-        quality = self._pull_quality(rake, ns, us)
-        return joints, phis, ok, quality
-
-    def _pull(self, rake: Rake) -> GoalFn:
-        """Each step: push the target one `PULL_STEP` down (within the rake's cone), turning the
-        rake towards its best pulling angle among those the arm can also hold further down;
-        None once the target slips out."""
-        body_cache: list[np.ndarray] = []
-        turns = np.linspace(-0.25, 0.25, 11)
-        goal_y = self.spec.goal.y_max - 0.03
-
-        def goals(s: Snapshot) -> dict[int, Goal] | None:
-            joint = s.to_world(rake.arm, rake.joint)
-            u = _rotate(rake.axis, s.phi[rake.arm])
-            n = _rotate(rake.normal, s.phi[rake.arm])
-            rel = s.target[:2] - joint
-            h_now = float(self._support(_heading(n), s.target[2])) + rake.thickness
-            if not (0.0 < rel @ u < rake.reach + 0.01 and 0.0 < rel @ n < h_now + 0.08):
-                return None
-            if not body_cache:
-                body_cache.append(s.to_local(rake.arm, self._body_samples(s.held[rake.arm], s)))
-            psis = _heading(u) + turns
-            d = self._pull_direction(rake, n, u)
-            along_now = float(min(rel @ u, self._along_range(rake)[1]))
-            centre = s.target[:2] + PULL_STEP * d
-            joints, phis, ok, quality = self._cage(rake, centre, s.target[2], psis, along_now, body_cache[0])
-            ahead = s.target[:2] + d * max(0.0, min(0.15, (s.target[1] - goal_y) / max(-d[1], 0.2)))
-            _, _, ok_ahead, _ = self._cage(rake, ahead, s.target[2], psis, along_now, body_cache[0])
-            if not ok.any():
-                return {rake.arm: Goal(rake.joint, joint + PULL_STEP * d, float(s.phi[rake.arm]), speed=0.04)}
-            score = np.where(ok, quality - 0.2 * np.abs(turns) + 1.0 * ok_ahead, -np.inf)
-            k = int(np.argmax(score))
-            return {rake.arm: Goal(rake.joint, joints[k], float(phis[k]), speed=0.06)}
-
-        return goals
-
-    @staticmethod
-    def _pull_direction(rake: Rake, n: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """Straight down if the rake (and its handle) can push that way, else the nearest direction that works."""
-        if rake.wall:  # is down = a n + b u with a, b >= 0?
-            det = n[0] * u[1] - n[1] * u[0]
-            if abs(det) > 1e-9:
-                a = (DOWN[0] * u[1] - DOWN[1] * u[0]) / det
-                b = (n[0] * DOWN[1] - n[1] * DOWN[0]) / det
-                if a >= 0 and b >= 0:
-                    return DOWN
-            return n if n @ DOWN >= u @ DOWN else u
-        limit = 0.35
-        angle = _wrap(_heading(DOWN) - _heading(n))
-        return _unit(_heading(n) + float(np.clip(angle, -limit, limit)))
