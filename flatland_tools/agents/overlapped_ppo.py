@@ -35,7 +35,8 @@ import torch.multiprocessing as mp
 from torch import nn
 
 from flatland_tools.agents.buffers import RolloutBuffer
-from flatland_tools.agents.ppo import PPOConfig, RolloutCarry, collect_rollout, make_vec_env, ppo_update
+from flatland_tools.agents.ppo import PPOConfig, ppo_update
+from flatland_tools.agents.rollout import RolloutCarry, collect_rollout, make_vec_env
 
 __all__ = ["OverlappedPPO"]
 
