@@ -1,6 +1,6 @@
 """The 3D backend: a PyBullet world on a table, compiled from a `SceneSpec`.
 
-Engine choices, all internal to this file:
+Engine choices, all internal to this file (and its shape helpers in `pybullet_shapes`):
 
 * One DIRECT client per backend (GUI only on request and when a display exists); every call goes
   through `_Client`, which binds that client's ``physicsClientId``.
@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 import pybullet as p
 
+from flatland_tools.backends import pybullet_shapes as shapes
 from flatland_tools.backends.base import (
     BackendState,
     Pair,
@@ -60,7 +61,7 @@ from flatland_tools.backends.base import (
     validate_state,
 )
 from flatland_tools.spec import layout
-from flatland_tools.spec.scene import ArmSpec, Colour, SceneSpec
+from flatland_tools.spec.scene import ArmSpec, SceneSpec
 
 # collision groups (bit masks)
 WALL, LINK, TOOL, TARGET, TABLE = 1, 2, 4, 8, 16
@@ -149,91 +150,6 @@ class _Client:
         fn = functools.partial(getattr(p, name), physicsClientId=self.id)
         setattr(self, name, fn)  # bind once; later lookups skip __getattr__
         return fn
-
-
-def _yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
-    """Quaternion (x, y, z, w) of a rotation by `yaw` radians about +z."""
-    return (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
-
-
-def _yaw(q: tuple[float, float, float, float]) -> float:
-    """Yaw (rotation about +z, radians) of a quaternion (x, y, z, w)."""
-    x, y, z, w = q
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def _rgba(colour: Colour) -> list[float]:
-    return [colour[0] / 255, colour[1] / 255, colour[2] / 255, 1.0]
-
-
-def _box_inertia(mass: float, sx: float, sy: float, sz: float) -> list[float]:
-    """Principal moments of a solid box of sides sx, sy, sz metres, kg m^2."""
-    return [mass * (sy * sy + sz * sz) / 12, mass * (sx * sx + sz * sz) / 12, mass * (sx * sx + sy * sy) / 12]
-
-
-class _Parts:
-    """The child shapes of one compound collision or visual shape, in the body's frame (metres)."""
-
-    def __init__(self) -> None:
-        self.kinds: list[int] = []
-        self.halves: list[list[float]] = []
-        self.radii: list[float] = []
-        self.lengths: list[float] = []
-        self.frames: list[list[float]] = []
-        self.colours: list[list[float]] = []
-
-    def _add(self, kind: int, frame: list[float], colour: Colour, **shape: Any) -> None:
-        self.kinds.append(kind)
-        self.halves.append(shape.get("half", [0.0, 0.0, 0.0]))
-        self.radii.append(shape.get("radius", 0.0))
-        self.lengths.append(shape.get("length", 0.0))
-        self.frames.append(frame)
-        self.colours.append(_rgba(colour))
-
-    def box(self, half: list[float], frame: list[float], colour: Colour) -> None:
-        self._add(p.GEOM_BOX, frame, colour, half=half)
-
-    def sphere(self, radius: float, frame: list[float], colour: Colour) -> None:
-        self._add(p.GEOM_SPHERE, frame, colour, radius=radius)
-
-    def cylinder(self, radius: float, length: float, frame: list[float], colour: Colour) -> None:
-        """A cylinder about z."""
-        self._add(p.GEOM_CYLINDER, frame, colour, radius=radius, length=length)
-
-    def collision_args(self) -> dict[str, Any]:
-        return dict(
-            shapeTypes=self.kinds,
-            halfExtents=self.halves,
-            radii=self.radii,
-            lengths=self.lengths,
-            collisionFramePositions=self.frames,
-        )
-
-    def visual_args(self) -> dict[str, Any]:
-        return dict(
-            shapeTypes=self.kinds,
-            halfExtents=self.halves,
-            radii=self.radii,
-            lengths=self.lengths,
-            visualFramePositions=self.frames,
-            rgbaColors=self.colours,
-        )
-
-
-@functools.cache
-def _disc_vertices(radius: float, sides: int = 24) -> tuple[list[list[float]], list[int]]:
-    """A flat disc facing +z as a triangle fan: vertices (metres) and triangle indices.
-
-    Cached, and never to be mutated: ``createVisualShape`` keeps a reference to every item of the
-    lists it is given (pybullet 3.2.7), so fresh lists each build would leak ~4 KB a frame.
-    """
-    vertices = [[0.0, 0.0, 0.0]]
-    vertices += [
-        [radius * math.cos(2 * math.pi * k / sides), radius * math.sin(2 * math.pi * k / sides), 0.0]
-        for k in range(sides)
-    ]
-    indices = [i for k in range(sides) for i in (0, 1 + k, 1 + (k + 1) % sides)]
-    return vertices, indices
 
 
 class PybulletBackend:
@@ -354,7 +270,7 @@ class PybulletBackend:
         centres = [[w / 2, -t / 2, zh], [w / 2, h + t / 2, zh], [-t / 2, h / 2, zh], [w + t / 2, h / 2, zh]]
         kinds = [p.GEOM_BOX] * 4
         collision = c.createCollisionShapeArray(kinds, halfExtents=halves, collisionFramePositions=centres)
-        rgba = [_rgba(self.spec.render.wall)] * 4
+        rgba = [shapes.rgba(self.spec.render.wall)] * 4
         visual = c.createVisualShapeArray(kinds, halfExtents=halves, visualFramePositions=centres, rgbaColors=rgba)
         walls = self._static_body(collision, visual, (0.0, 0.0, 0.0))
         c.changeDynamics(walls, -1, lateralFriction=self._mu["wall"])
@@ -371,7 +287,7 @@ class PybulletBackend:
             collisions.append(c.createCollisionShape(p.GEOM_BOX, halfExtents=half, collisionFramePosition=centre))
             visuals.append(
                 c.createVisualShape(
-                    p.GEOM_BOX, halfExtents=half, visualFramePosition=centre, rgbaColor=_rgba(colours.arm)
+                    p.GEOM_BOX, halfExtents=half, visualFramePosition=centre, rgbaColor=shapes.rgba(colours.arm)
                 )
             )
         body = c.createMultiBody(
@@ -399,7 +315,7 @@ class PybulletBackend:
                 linearDamping=self.options.damping,
                 angularDamping=self.options.damping,
                 jointDamping=0.0,
-                localInertiaDiagonal=_box_inertia(mass, length, w, w),
+                localInertiaDiagonal=shapes.box_inertia(mass, length, w, w),
                 activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING,
             )
             # a separate call: with damping or activationState in the same call the limits are ignored
@@ -437,7 +353,7 @@ class PybulletBackend:
         c.setCollisionFilterGroupMask(body, -1, group, mask)
         return body
 
-    def _free_body_parts(self, info: layout.BodyInfo, height: float) -> tuple[_Parts, _Parts]:
+    def _free_body_parts(self, info: layout.BodyInfo, height: float) -> tuple[shapes.Parts, shapes.Parts]:
         """Visual and collision parts of a free body of the given height, in its centre frame.
 
         The collision box stops ``foot`` short of the table; four small spheres ("feet") carry the body
@@ -448,7 +364,7 @@ class PybulletBackend:
         colours, radius, foot = self.spec.render, self.spec.magnets.radius, self.options.foot_radius
         colour = colours.target if info.kind == "target" else colours.tool
         half = [info.length / 2, info.width / 2, height / 2]
-        visual, collision = _Parts(), _Parts()
+        visual, collision = shapes.Parts(), shapes.Parts()
         visual.box(half, [0.0, 0.0, 0.0], colour)
         collision.box([half[0], half[1], half[2] - foot / 2], [0.0, 0.0, foot / 2], colour)
         if info.kind == "tool":
@@ -466,7 +382,7 @@ class PybulletBackend:
     def _free_inertia(self, info: layout.BodyInfo, height: float) -> list[float]:
         """Principal moments of a free body, kg m^2: a solid box's about z; about x and y scaled up by
         ``tilt_inertia_scale`` so the body stays flat on the table (no contact rocking, no creep)."""
-        ixx, iyy, izz = _box_inertia(info.mass, info.length, info.width, height)
+        ixx, iyy, izz = shapes.box_inertia(info.mass, info.length, info.width, height)
         scale = self.options.tilt_inertia_scale
         return [ixx * scale, iyy * scale, izz]
 
@@ -489,7 +405,7 @@ class PybulletBackend:
         for info, body, row in zip(self._free, self._free_ids, self._free_rows, strict=True):
             x, y, yaw = (float(v) for v in state.poses[row])
             vx, vy, w = (float(v) for v in state.velocities[row])
-            c.resetBasePositionAndOrientation(body, (x, y, self._heights[info.name]), _yaw_quaternion(yaw))
+            c.resetBasePositionAndOrientation(body, (x, y, self._heights[info.name]), shapes.yaw_quaternion(yaw))
             c.resetBaseVelocity(body, (vx, vy, 0.0), (0.0, 0.0, w))
         self._read()
         for key in state.connections:
@@ -546,7 +462,7 @@ class PybulletBackend:
         config = [s[0] for body in self._arm_ids for s in c.getJointStates(body, [0, 1, 2])]
         for body in self._free_ids:
             position, orientation = c.getBasePositionAndOrientation(body)
-            config += (position[0], position[1], _yaw(orientation))
+            config += (position[0], position[1], shapes.yaw(orientation))
         return config
 
     def _poses_of(self, configs: np.ndarray) -> np.ndarray:
@@ -661,7 +577,7 @@ class PybulletBackend:
             (0.0, 0.0, 0.0),
             parentFramePosition=(rel[0], rel[1], dz),
             childFramePosition=(0.0, 0.0, 0.0),
-            parentFrameOrientation=_yaw_quaternion(rel[2]),
+            parentFrameOrientation=shapes.yaw_quaternion(rel[2]),
             childFrameOrientation=NO_ROTATION,
         )
         self._p.changeConstraint(uid, maxForce=self.options.weld_max_force)
@@ -715,8 +631,8 @@ class PybulletBackend:
         memory on meshes inside visual arrays)."""
         c, positions = self._p, self._magnet_positions(self._poses)
         if not self._markers:
-            vertices, indices = _disc_vertices(self.spec.magnets.radius)
-            rgba = _rgba(self.spec.render.magnet)
+            vertices, indices = shapes.disc_vertices(self.spec.magnets.radius)
+            rgba = shapes.rgba(self.spec.render.magnet)
             for _ in self._magnets:
                 disc = c.createVisualShape(p.GEOM_MESH, vertices=vertices, indices=indices, rgbaColor=rgba)
                 self._markers.append(
