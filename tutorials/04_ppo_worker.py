@@ -192,5 +192,11 @@ for name, (net, stats, make_env) in runs.items():
 # * From pixels, success climbs slowly (the paper trains each worker for many thousands of steps);
 #   proprioception helps, since the arm's joint angles need not be read off the picture.
 # * The state worker shows the same loop learning in seconds: handy for experiments.
+# * On pixels, most of the time goes into the update (4 epochs of a 1.7M-parameter network), while
+#   the envs and the acting pass wait. `OverlappedPPO(make_env, net, config).learn(steps)`
+#   (`flatland_tools.agents.overlapped_ppo`) steps and acts in a second process while this one
+#   updates: two cores, at the cost of acting with the weights from one update earlier (the loss
+#   takes its ratio against the policy that really acted). `make_env` must then be picklable: a
+#   module-level function or `functools.partial`, not a lambda.
 #
 # Next: the manager that chooses which macro-step to learn next (tutorial 5).
