@@ -54,6 +54,14 @@ class HRLConfig:
     """With `node_specific_goal_workers`: a new node's target-to-goal worker starts as a copy of the
     most-trained one so far, so what moving a target with a tool has in common can carry over. Not
     shown to help yet: seed 4 found no goal from scratch (371 decisions) nor with it (538)."""
+    try_goal_at_new_nodes: bool = False
+    """The first decision at a node where the target-to-goal macro-step is allowed and was never
+    tried is that macro-step: every tool configuration the agent builds is tested for the task
+    once. Without it, the DDQN learns from failed drags elsewhere that dragging is bad and, at
+    epsilon 0.1 over ~20 macro-steps, rarely tries it where it would work (seed 2 visited three
+    nodes from whose start states the scripted oracle drags 60-70% of the time 4-15 times each
+    and never tried the drag there; a fresh drag worker trained from one of them reached 60%
+    greedy success after 65k steps)."""
     goal_approach_scale: float = 5.0
     """Worker reward per metre the nearest tool magnet gains on the target in the target-to-goal
     macro-step (0 = the paper's reward, which pays only once the target moves)."""

@@ -157,6 +157,8 @@ class HRLTrainer:
         cfg = self.config
         obs = np.asarray(self.node, np.float32)
         if action is None:
+            action = self._untried_goal(self.node)
+        if action is None:
             action = self.manager.act(obs, mask=self.allowed(self.node))
         macro = self.macro_steps[action]
         pool = self.pools.get(self.node)
@@ -224,6 +226,17 @@ class HRLTrainer:
         if goal or self.depth >= cfg.max_depth:
             self.node, self.depth = self._episode_start(), 0
         return metrics
+
+    def _untried_goal(self, node: Node) -> int | None:
+        """With `try_goal_at_new_nodes`: the target-to-goal macro-step's index if it is allowed at
+        `node` and was never tried there (no edge recorded), else None."""
+        if not self.config.try_goal_at_new_nodes:
+            return None
+        allowed = self.allowed(node)
+        for index, macro in enumerate(self.macro_steps):
+            if macro.kind == GOAL and allowed[index] and (node, index) not in self.edges:
+                return index
+        return None
 
     def _episode_start(self) -> Node:
         """The initial node, or (with probability `restart_from_known`) a discovered one."""

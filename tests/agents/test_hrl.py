@@ -190,3 +190,18 @@ def test_a_new_nodes_goal_worker_starts_from_the_most_trained_one(warm: bool) ->
     new = trainer.worker(goal, other)
     same = all(torch.equal(a, b) for a, b in zip(new.net.parameters(), much.net.parameters(), strict=True))
     assert same == warm and new.steps == 0 and len(trainer.workers) == 3
+
+
+def test_the_goal_is_tried_once_at_every_node_where_it_is_allowed() -> None:
+    trainer = HRLTrainer(profile_config("smoke", inputs="state", try_goal_at_new_nodes=True))
+    goal = next(i for i, m in enumerate(trainer.macro_steps) if m.kind == "goal")
+    root = trainer.root
+    first = trainer.step()  # a real decision: the drag, trained and run from fresh layouts
+    assert first["macro_step"] == "target -> goal" and (root, goal) in trainer.edges
+    assert trainer._untried_goal(root) is None  # tried once: the manager decides from now on
+    masked = (*root[:-2], 1, 0)
+    trainer._masks[masked] = np.ones(len(trainer.macro_steps), dtype=bool)
+    assert trainer._untried_goal(masked) == goal
+    trainer._masks[masked][goal] = False  # not allowed there: nothing to try
+    assert trainer._untried_goal(masked) is None
+    assert HRLTrainer(profile_config("smoke", inputs="state"))._untried_goal(root) is None  # off by default
