@@ -61,7 +61,8 @@ class HRLConfig:
     epsilon 0.1 over ~20 macro-steps, rarely tries it where it would work (seed 2 visited three
     nodes from whose start states the scripted oracle drags 60-70% of the time 4-15 times each
     and never tried the drag there; a fresh drag worker trained from one of them reached 60%
-    greedy success after 65k steps)."""
+    greedy success after 65k steps). Not shown to help yet: with it, seeds 2 and 3 tried the drag
+    at such nodes but found no goal in ~43 min each (the shared drag worker did not learn there)."""
     goal_approach_scale: float = 5.0
     """Worker reward per metre the nearest tool magnet gains on the target in the target-to-goal
     macro-step (0 = the paper's reward, which pays only once the target moves)."""
