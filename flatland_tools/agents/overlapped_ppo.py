@@ -36,7 +36,7 @@ from torch import nn
 
 from flatland_tools.agents.buffers import RolloutBuffer
 from flatland_tools.agents.ppo import PPOConfig, ppo_update
-from flatland_tools.agents.rollout import RolloutCarry, collect_rollout, make_vec_env
+from flatland_tools.agents.rollout import RolloutCarry, collect_rollout, make_vec_env, seeded_generator
 
 __all__ = ["OverlappedPPO"]
 
@@ -60,11 +60,7 @@ def _collector_main(
     envs = None
     try:
         envs = make_vec_env(env_fn, num_envs)
-        generator = torch.Generator()
-        if config.seed is not None:
-            generator.manual_seed(config.seed)
-        else:
-            generator.seed()
+        generator = seeded_generator(config.seed)
         carry = RolloutCarry.start(envs, config.seed)
         net.eval()
         results.put(("ready",))
@@ -120,11 +116,7 @@ class OverlappedPPO:
         ]
         self._weights = [{k: v.detach().clone().share_memory_() for k, v in net.state_dict().items()} for _ in range(2)]
         self.optimizer = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate, eps=cfg.adam_eps)
-        self._generator = torch.Generator()
-        if cfg.seed is not None:
-            self._generator.manual_seed(cfg.seed + 1)
-        else:
-            self._generator.seed()
+        self._generator = seeded_generator(None if cfg.seed is None else cfg.seed + 1)
         context = mp.get_context("spawn")
         self._commands, self._results = context.Queue(), context.Queue()
         self._process = context.Process(

@@ -26,7 +26,7 @@ from torch import nn
 
 from flatland_tools.agents.buffers import RolloutBuffer, obs_to_tensor
 from flatland_tools.agents.ppo_math import compute_gae, masked_mean, ppo_loss
-from flatland_tools.agents.rollout import RolloutCarry, autoreset_mode, collect_rollout, make_vec_env
+from flatland_tools.agents.rollout import RolloutCarry, autoreset_mode, collect_rollout, make_vec_env, seeded_generator
 
 __all__ = [
     "PPOConfig",
@@ -201,11 +201,7 @@ def train_ppo(
     batch = envs.num_envs * cfg.num_steps
     num_updates = max(1, total_steps // batch)
 
-    gen = torch.Generator(device=device)
-    if cfg.seed is not None:
-        gen.manual_seed(cfg.seed)
-    else:
-        gen.seed()
+    gen = seeded_generator(cfg.seed, device)
     opt = optimizer or torch.optim.Adam(net.parameters(), lr=cfg.learning_rate, eps=cfg.adam_eps)
     buf = RolloutBuffer(
         cfg.num_steps, envs.num_envs, envs.single_observation_space, tuple(envs.single_action_space.shape), device

@@ -30,7 +30,7 @@ from torch import nn
 from flatland_tools.agents.buffers import RolloutBuffer, obs_to_tensor
 from flatland_tools.agents.ppo_math import compute_gae
 
-__all__ = ["RolloutCarry", "autoreset_mode", "collect_rollout", "make_vec_env"]
+__all__ = ["RolloutCarry", "autoreset_mode", "collect_rollout", "make_vec_env", "seeded_generator"]
 
 
 def make_vec_env(
@@ -43,6 +43,16 @@ def make_vec_env(
     fns = [env_fn for _ in range(num_envs)]
     cls = gym.vector.AsyncVectorEnv if asynchronous else gym.vector.SyncVectorEnv
     return cls(fns, autoreset_mode=autoreset_mode)
+
+
+def seeded_generator(seed: int | None, device: torch.device | str = "cpu") -> torch.Generator:
+    """A torch generator seeded with `seed`, or from fresh entropy when `seed` is None."""
+    generator = torch.Generator(device=device)
+    if seed is not None:
+        generator.manual_seed(seed)
+    else:
+        generator.seed()
+    return generator
 
 
 def autoreset_mode(envs: gym.vector.VectorEnv) -> AutoresetMode:
