@@ -3,9 +3,10 @@ state-input run directory (prints its figures; nothing is written):
 
 * ``--oracle``: for every node with saved start states, how often the scripted oracle drags the
   target home from (up to) 10 of them in 300 control steps: which tool configurations work;
-* ``--train NODE``: PPO on the drag from NODE's start states, ``--chunks`` x 65,536 steps, greedy
-  success over 20 runs after each chunk, for the run's own drag worker (continued) or, with
-  ``--fresh``, a new one.
+* ``--train NODE``: PPO on the drag from NODE's start states, ``--chunks`` x ``--chunk-steps``
+  steps, greedy success over 20 runs after each chunk, for the run's own drag worker (continued)
+  or, with ``--fresh``, a new one; ``--ppo KEY=VALUE`` overrides the run's PPO settings (to compare
+  settings on the same start states), ``--seed`` the PPO seed.
 
     .venv/bin/python benchmarks/drag_diagnostic.py runs/quick-state-s2-shared --oracle
     .venv/bin/python benchmarks/drag_diagnostic.py runs/quick-state-s2-shared --train 00000100000000100 --fresh
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import json
 import os
 import time
 from pathlib import Path
@@ -32,8 +34,6 @@ from flatland_tools.agents.workers import Worker
 from flatland_tools.oracle import Oracle, run_macro_step
 from flatland_tools.spec import resolve_scene
 from flatland_tools.world import GOAL, World
-
-CHUNK = 65_536
 
 
 def oracle_per_node(trainer: HRLTrainer, per_node: int = 10) -> None:
@@ -53,8 +53,11 @@ def oracle_per_node(trainer: HRLTrainer, per_node: int = 10) -> None:
     world.close()
 
 
-def train_at(trainer: HRLTrainer, node_bits: str, chunks: int, fresh: bool) -> None:
+def train_at(
+    trainer: HRLTrainer, node_bits: str, chunks: int, fresh: bool, chunk_steps: int, ppo: dict, seed: int
+) -> None:
     cfg = trainer.config
+    cfg.ppo = PPOConfig(**{**cfg.ppo.to_dict(), **ppo})
     node = tuple(int(c) for c in node_bits)
     if node not in trainer.pools:
         raise SystemExit(f"error: node {node_bits} has no start states in this run")
@@ -68,18 +71,22 @@ def train_at(trainer: HRLTrainer, node_bits: str, chunks: int, fresh: bool) -> N
     else:
         worker = copy.deepcopy(trainer.workers[macro.label])
     cfg.k_start_states = 20
-    print(f"node {node_bits}: {len(pool)} start states; {'fresh' if fresh else 'continued'} drag worker")
+    print(f"node {node_bits}: {len(pool)} start states; {'fresh' if fresh else 'continued'} drag worker; ppo {ppo}")
     start = time.perf_counter()
     for chunk in range(chunks):
         envs = make_vec_env(lambda: make_subtask_env(cfg, macro, pool), cfg.ppo.num_envs)
         stats = train_ppo(
-            envs, worker.policy(), PPOConfig(**{**cfg.ppo.to_dict(), "seed": chunk}), CHUNK, optimizer=worker.optimizer
+            envs,
+            worker.policy(),
+            PPOConfig(**{**cfg.ppo.to_dict(), "seed": seed + chunk}),
+            chunk_steps,
+            optimizer=worker.optimizer,
         )
         envs.close()
-        results = run_worker(cfg, worker, macro, pool, seed=1000 + chunk)
+        results = run_worker(cfg, worker, macro, pool, seed=1000 + seed + chunk)
         train_success = np.mean(stats["episode_success"]) if stats["episode_success"] else float("nan")
         print(
-            f"after {(chunk + 1) * CHUNK:,} steps: training success {train_success:.2f}, "
+            f"after {(chunk + 1) * chunk_steps:,} steps: training success {train_success:.2f}, "
             f"greedy success {np.mean([r[0] for r in results]):.2f} over 20 ({time.perf_counter() - start:.0f} s)",
             flush=True,
         )
@@ -92,6 +99,9 @@ def main() -> None:
     parser.add_argument("--train", metavar="NODE", default=None, help="node bits, as in metrics.csv")
     parser.add_argument("--chunks", type=int, default=6)
     parser.add_argument("--fresh", action="store_true")
+    parser.add_argument("--chunk-steps", type=int, default=65_536)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--ppo", action="append", default=[], metavar="KEY=VALUE", help="e.g. update_epochs=10")
     args = parser.parse_args()
     torch.set_num_threads(1)
     trainer = load_trainer(runs.load_checkpoint(args.run_dir))
@@ -100,7 +110,19 @@ def main() -> None:
     if args.oracle:
         oracle_per_node(trainer)
     if args.train:
-        train_at(trainer, args.train, args.chunks, args.fresh)
+        train_at(trainer, args.train, args.chunks, args.fresh, args.chunk_steps, parse_overrides(args.ppo), args.seed)
+
+
+def parse_overrides(pairs: list[str]) -> dict:
+    """``["update_epochs=10", "learning_rate=3e-4"]`` -> PPOConfig field values (JSON-typed)."""
+    known = set(PPOConfig().to_dict())
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or key not in known:
+            raise SystemExit(f"error: --ppo wants KEY=VALUE with KEY one of {sorted(known)}, got {pair!r}")
+        out[key] = json.loads(value)
+    return out
 
 
 if __name__ == "__main__":

@@ -63,6 +63,12 @@ class HRLConfig:
     and never tried the drag there; a fresh drag worker trained from one of them reached 60%
     greedy success after 65k steps). Not shown to help yet: with it, seeds 2 and 3 tried the drag
     at such nodes but found no goal in ~43 min each (the shared drag worker did not learn there)."""
+    promising_retries: int = 0
+    """A decision whose worker, after training, succeeds in some but fewer than `success_threshold`
+    of its k runs trains it again (another `max_chunks` round) and reruns it, up to this many more
+    times: a skill that has begun to work gets the budget to finish there, instead of waiting for
+    the manager to pick it again (seed 2 reached 2 of 5 drags with a fresh drag worker at the one
+    node it built a working T, and never tried there again). 0 = the paper's one try."""
     goal_approach_scale: float = 5.0
     """Worker reward per metre the nearest tool magnet gains on the target in the target-to-goal
     macro-step (0 = the paper's reward, which pays only once the target moves)."""

@@ -166,16 +166,14 @@ class HRLTrainer:
         runs = None
         if (worker is not None and not practice) or macro.kind == RELEASE:
             # a worker learned elsewhere (or earlier) is tried before it is trained here
-            runs = run_worker(cfg, worker, macro, pool, seed=int(self.rng.integers(2**31)))
-            self.env_steps += sum(r[1] for r in runs)
+            runs = self._run(worker, macro, pool)
             if macro.kind != RELEASE and np.mean([r[0] for r in runs]) < cfg.skip_training_above:
                 runs = None
         if runs is None:
-            if not self._already_done(macro, pool):
-                worker = self.worker(macro, self.node)
-                self.train_worker_while_improving(worker, pool)
-            runs = run_worker(cfg, worker, macro, pool, seed=int(self.rng.integers(2**31)))
-            self.env_steps += sum(r[1] for r in runs)
+            if self._already_done(macro, pool):
+                runs = self._run(worker, macro, pool)
+            else:
+                runs = self._train_and_run(self.worker(macro, self.node), pool)
         successes = [r for r in runs if r[0]]
         rate = len(successes) / len(runs)
         steps = float(np.mean([r[1] for r in successes])) if successes else float(cfg.worker_max_steps)
@@ -226,6 +224,24 @@ class HRLTrainer:
         if goal or self.depth >= cfg.max_depth:
             self.node, self.depth = self._episode_start(), 0
         return metrics
+
+    def _run(self, worker: Worker | None, macro: MacroStep, pool: list[WorldState] | None) -> list[tuple]:
+        """`run_worker` k times from `pool` (counting the env steps)."""
+        runs = run_worker(self.config, worker, macro, pool, seed=int(self.rng.integers(2**31)))
+        self.env_steps += sum(r[1] for r in runs)
+        return runs
+
+    def _train_and_run(self, worker: Worker, pool: list[WorldState] | None) -> list[tuple]:
+        """Train `worker` (`train_worker_while_improving`), run it k times; while some but too few
+        of the runs succeed, train and run it again (at most `promising_retries` more times)."""
+        cfg = self.config
+        for _ in range(1 + max(0, cfg.promising_retries)):
+            self.train_worker_while_improving(worker, pool)
+            runs = self._run(worker, worker.macro, pool)
+            rate = float(np.mean([r[0] for r in runs]))
+            if not 0.0 < rate < cfg.success_threshold:
+                break
+        return runs
 
     def _untried_goal(self, node: Node) -> int | None:
         """With `try_goal_at_new_nodes`: the target-to-goal macro-step's index if it is allowed at

@@ -15,6 +15,7 @@ from flatland_tools.agents.checkpoint import load_trainer, trainer_state_dict
 from flatland_tools.agents.hrl import (
     HRLTrainer,
     StateKeyPolicy,
+    Worker,
     make_subtask_env,
     make_worker_net,
     profile_config,
@@ -205,3 +206,33 @@ def test_the_goal_is_tried_once_at_every_node_where_it_is_allowed() -> None:
     trainer._masks[masked][goal] = False  # not allowed there: nothing to try
     assert trainer._untried_goal(masked) is None
     assert HRLTrainer(profile_config("smoke", inputs="state"))._untried_goal(root) is None  # off by default
+
+
+@pytest.mark.parametrize(
+    ("retries", "wins_per_try", "expected_trainings"),
+    [
+        (2, [1, 2], 2),  # 1 of 3, then 2 of 3 (>= 0.6): trained again once, then done
+        (2, [1, 1, 1], 3),  # partial every time: the first try plus the 2 retries
+        (2, [0], 1),  # nothing works yet: no retry (the budget goes elsewhere)
+        (2, [3], 1),  # works: no retry
+        (0, [1], 1),  # off: the paper's one try
+    ],
+)
+def test_a_worker_that_partly_succeeds_is_trained_again(
+    monkeypatch: pytest.MonkeyPatch, retries: int, wins_per_try: list[int], expected_trainings: int
+) -> None:
+    trainer = HRLTrainer(profile_config("smoke", inputs="state", promising_retries=retries))
+    worker = trainer.worker(trainer.macro_steps[0], trainer.root)
+    k = trainer.config.k_start_states
+    trainings: list[Worker] = []
+    tries = iter(wins_per_try)
+    monkeypatch.setattr(trainer, "train_worker_while_improving", lambda w, pool: trainings.append(w) or 1)
+
+    def scripted_runs(w: Worker, macro: object, pool: object) -> list[tuple]:
+        wins = next(tries)
+        return [(i < wins, 10, None, trainer.root, 0.0) for i in range(k)]
+
+    monkeypatch.setattr(trainer, "_run", scripted_runs)
+    runs = trainer._train_and_run(worker, None)
+    assert len(trainings) == expected_trainings and all(w is worker for w in trainings)
+    assert sum(r[0] for r in runs) == wins_per_try[expected_trainings - 1]  # the last runs are kept
