@@ -8,9 +8,10 @@ One iteration (Algorithm 2 with Algorithm 1 inside):
    has its own observation-to-action mapping and start-state distribution, so sharing one
    network would make every new macro-step disturb the learned ones) is trained with PPO for
    ``worker_steps`` steps from the node's k saved start states.
-3. The worker is run k times from those start states. If it succeeds often enough, the abstract
-   state reached is the next node, and its successful end states join that node's start states
-   (a pool of the latest ``pool_size``, so that workers see more than k layouts).
+3. The worker is run k times from those start states (with ``promising_retries``, one that
+   succeeds in some but too few of them is trained and run again). If it succeeds often enough,
+   the abstract state reached is the next node, and its successful end states join that node's
+   start states (a pool of the latest ``pool_size``, so that workers see more than k layouts).
 4. The manager is rewarded with the novelty of the node reached (+ the goal reward) and learns,
    with the SMDP discount over the primitive steps taken.
 
