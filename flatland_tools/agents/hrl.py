@@ -135,17 +135,24 @@ class HRLTrainer:
         return stats
 
     def train_worker_while_improving(self, worker: Worker, pool: list[WorldState] | None) -> int:
-        """Up to `max_chunks` chunks of `train_worker` (see `HRLConfig.max_chunks`); returns chunks run."""
+        """Up to `max_chunks` chunks of `train_worker` (see `HRLConfig.max_chunks`): training stops at
+        `success_threshold` or after two chunks in which neither the mean training return nor the
+        training success rate reached a new best; returns chunks run."""
         cfg = self.config
-        best, stale = -math.inf, 0
+        best, best_success, stale = -math.inf, 0.0, 0
         for chunk in range(1, max(1, cfg.max_chunks) + 1):
             self.train_worker(worker, pool)
             mean_return, success = worker.rewards[-1], worker.success[-1]
             if not math.isnan(success) and success >= cfg.success_threshold:
                 return chunk
             margin = max(0.1, 0.05 * abs(best)) if math.isfinite(best) else 0.0
-            if not math.isnan(mean_return) and mean_return > best + margin:
-                best, stale = mean_return, 0
+            rising_return = not math.isnan(mean_return) and mean_return > best + margin
+            # a rare success (a drag that works 1 time in 30) is progress the return can hide
+            rising_success = not math.isnan(success) and success > best_success
+            if rising_return or rising_success:
+                stale = 0
+                best = max(best, mean_return) if rising_return else best
+                best_success = max(best_success, success) if rising_success else best_success
             else:
                 stale += 1
             if stale >= 2:
@@ -233,14 +240,17 @@ class HRLTrainer:
         return runs
 
     def _train_and_run(self, worker: Worker, pool: list[WorldState] | None) -> list[tuple]:
-        """Train `worker` (`train_worker_while_improving`), run it k times; while some but too few
-        of the runs succeed, train and run it again (at most `promising_retries` more times)."""
+        """Train `worker` (`train_worker_while_improving`), run it k times; while it shows promise
+        but too few of the runs succeed, train and run it again (at most `promising_retries` more
+        times). Promise: some of the k runs, or some episodes of the last training chunk, succeeded."""
         cfg = self.config
         for _ in range(1 + max(0, cfg.promising_retries)):
             self.train_worker_while_improving(worker, pool)
             runs = self._run(worker, worker.macro, pool)
             rate = float(np.mean([r[0] for r in runs]))
-            if not 0.0 < rate < cfg.success_threshold:
+            trained_success = worker.success[-1] if worker.success else math.nan
+            promising = rate > 0.0 or (not math.isnan(trained_success) and trained_success > 0.0)
+            if rate >= cfg.success_threshold or not promising:
                 break
         return runs
 

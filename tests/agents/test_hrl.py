@@ -66,6 +66,8 @@ def test_trainer_checkpoint_round_trip(tmp_path: Path) -> None:
     [
         ([1.0, 2.0, 3.0, 4.0, 5.0], [0.0] * 5, 4),  # still rising: the whole budget
         ([1.0, 1.0, 1.0, 9.0], [0.0] * 4, 3),  # two chunks without a rise: stop
+        ([1.0, 1.0, 1.0, 1.0, 1.0], [0.0, 0.03, 0.07, 0.1, 0.2], 4),  # flat return, rarely rising success
+        ([1.0, 1.0, 1.0, 1.0], [0.0, 0.1, 0.1, 0.1], 4),  # success stopped rising: two more chunks
         ([1.0, 2.0, 3.0], [0.1, 0.7, 0.9], 2),  # competent: stop
     ],
 )
@@ -209,17 +211,22 @@ def test_the_goal_is_tried_once_at_every_node_where_it_is_allowed() -> None:
 
 
 @pytest.mark.parametrize(
-    ("retries", "wins_per_try", "expected_trainings"),
+    ("retries", "wins_per_try", "trained_success", "expected_trainings"),
     [
-        (2, [1, 2], 2),  # 1 of 3, then 2 of 3 (>= 0.6): trained again once, then done
-        (2, [1, 1, 1], 3),  # partial every time: the first try plus the 2 retries
-        (2, [0], 1),  # nothing works yet: no retry (the budget goes elsewhere)
-        (2, [3], 1),  # works: no retry
-        (0, [1], 1),  # off: the paper's one try
+        (2, [1, 2], 0.0, 2),  # 1 of 3, then 2 of 3 (>= 0.6): trained again once, then done
+        (2, [1, 1, 1], 0.0, 3),  # partial every time: the first try plus the 2 retries
+        (2, [0], 0.0, 1),  # nothing works yet: no retry (the budget goes elsewhere)
+        (2, [0, 0, 0], 0.05, 3),  # no greedy success, but some in training: promising
+        (2, [3], 0.05, 1),  # works: no retry
+        (0, [1], 0.05, 1),  # off: the paper's one try
     ],
 )
 def test_a_worker_that_partly_succeeds_is_trained_again(
-    monkeypatch: pytest.MonkeyPatch, retries: int, wins_per_try: list[int], expected_trainings: int
+    monkeypatch: pytest.MonkeyPatch,
+    retries: int,
+    wins_per_try: list[int],
+    trained_success: float,
+    expected_trainings: int,
 ) -> None:
     trainer = HRLTrainer(profile_config("smoke", inputs="state", promising_retries=retries))
     worker = trainer.worker(trainer.macro_steps[0], trainer.root)
@@ -232,6 +239,7 @@ def test_a_worker_that_partly_succeeds_is_trained_again(
         wins = next(tries)
         return [(i < wins, 10, None, trainer.root, 0.0) for i in range(k)]
 
+    worker.success.append(trained_success)  # the last training chunk's success rate
     monkeypatch.setattr(trainer, "_run", scripted_runs)
     runs = trainer._train_and_run(worker, None)
     assert len(trainings) == expected_trainings and all(w is worker for w in trainings)
