@@ -48,9 +48,12 @@ class WorldState:
     backend: BackendState
     blocked: frozenset[Pair] = field(default_factory=frozenset)
     """Released pairs that may not re-weld until they separate."""
+    history: tuple[str, ...] = ()
+    """Labels of the macro-steps that led here from a fresh layout, oldest first (the learner's
+    bookkeeping; the physics ignores it, `World.get_state` leaves it empty)."""
 
     def copy(self) -> WorldState:
-        return WorldState(self.backend.copy(), self.blocked)
+        return WorldState(self.backend.copy(), self.blocked, self.history)
 
 
 def salient_names(spec: SceneSpec) -> tuple[str, ...]:

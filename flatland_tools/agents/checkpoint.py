@@ -38,6 +38,7 @@ def world_state_to_dict(state: WorldState) -> dict[str, Any]:
         "connections": [list(c) for c in b.connections],
         "weld_poses": [[list(k), list(v)] for k, v in b.weld_poses.items()],
         "blocked": sorted(list(p) for p in state.blocked),
+        "history": list(state.history),
     }
 
 
@@ -52,7 +53,8 @@ def world_state_from_dict(data: dict[str, Any]) -> WorldState:
         connections=tuple(tuple(c) for c in data["connections"]),
         weld_poses={tuple(k): tuple(v) for k, v in data["weld_poses"]},
     )
-    return WorldState(backend, frozenset(tuple(p) for p in data["blocked"]))
+    history = tuple(data.get("history", ()))  # checkpoints from before histories have none
+    return WorldState(backend, frozenset(tuple(p) for p in data["blocked"]), history)
 
 
 def trainer_state_dict(trainer: HRLTrainer) -> dict[str, Any]:
@@ -82,6 +84,7 @@ def trainer_state_dict(trainer: HRLTrainer) -> dict[str, Any]:
         "edges": [
             [list(node), action, list(nxt), rate, steps] for (node, action), (nxt, rate, steps) in trainer.edges.items()
         ],
+        "goal_history": None if trainer.goal_history is None else list(trainer.goal_history),
         "rng": trainer.rng.bit_generator.state,
         "torch_rng": torch.get_rng_state(),
     }
@@ -167,6 +170,8 @@ def load_trainer(state: dict[str, Any], source: str = "checkpoint") -> HRLTraine
         trainer.reached = {(tuple(n), int(a)): (tuple(x), float(r)) for n, a, x, r in state["reached"]}
     else:  # checkpoints from before `reached`: the edges whose latest attempt moved on
         trainer.reached = {k: (nxt, rate) for k, (nxt, rate, _) in trainer.edges.items() if nxt != k[0]}
+    history = state.get("goal_history")  # absent in checkpoints from before it
+    trainer.goal_history = None if history is None else tuple(history)
     trainer.rng.bit_generator.state = state["rng"]
     torch.set_rng_state(state["torch_rng"])
     return trainer
@@ -179,7 +184,8 @@ def init_trainer_from(state: dict[str, Any], config: HRLConfig, source: str = "c
     decayed), the novelty counts, each worker's network and optimizer, and the abstract transitions
     the workers achieved (``reached``: which macro-step led from which abstract state to which, a
     property of the scene, so ``--polish`` can follow the plan on the new backend; their success
-    rates are re-measured there). Left empty, since they are measured on one backend: the
+    rates are re-measured there), and the macro-steps that last brought the target home
+    (``goal_history``). Left empty, since they are measured on one backend: the
     start-state pools, the latest ``edges``, the workers' ``competence`` and training records.
     Iteration and env-step counters start at 0.
     Raises ``ValueError`` if `config`'s scene or inputs differ from the checkpoint's.
@@ -195,6 +201,8 @@ def init_trainer_from(state: dict[str, Any], config: HRLConfig, source: str = "c
     trainer.novelty.load_state_dict(state["novelty"])
     _load_workers(trainer, state["workers"], trained, source, records=False)
     trainer.reached = {(tuple(n), int(a)): (tuple(x), float(r)) for n, a, x, r in state.get("reached", [])}
+    history = state.get("goal_history")
+    trainer.goal_history = None if history is None else tuple(history)
     return trainer
 
 

@@ -91,6 +91,9 @@ class HRLTrainer:
         self.competence: dict[tuple[Node, int], float] = {}
         self.reached: dict[tuple[Node, int], tuple[Node, float]] = {}
         """(node, macro index) -> (the node it led to when it worked, latest success rate there)."""
+        self.goal_history: tuple[str, ...] | None = None
+        """The macro-steps (labels) that last brought the target home from a fresh layout: the
+        most common `WorldState.history` among the successful runs of the latest goal decision."""
         self._masks: dict[Node, np.ndarray] = {}
         self.node = self.root
         self.depth = 0
@@ -196,6 +199,9 @@ class HRLTrainer:
                 kept.extend(ends[next_node])
                 del kept[: -cfg.pool_size]
         goal = bool(next_node[-1])
+        if goal:
+            histories = [r[2].history for r in successes if r[3] == next_node]
+            self.goal_history = max(set(histories), key=histories.count)
         moved = next_node != self.node  # staying put (a failed macro-step) earns no novelty
         # learning progress: how much closer (on average) the worker now gets than last time here
         competence = float(np.mean([r[4] for r in runs]))
@@ -302,9 +308,19 @@ class HRLTrainer:
             world.close()
 
     def planned_sequence(self) -> list[MacroStep] | None:
-        """The most reliable path from the root to a goal node through the transitions the workers
-        achieved (`reached`; cost ``-log(success rate)`` per macro-step), or None if no goal node
-        has been reached. A plan over the agent's own discovered model, not over the true one."""
+        """The sequence to follow from the root to the goal, or None if no goal was reached.
+
+        With `replay_goal_history`: `goal_history`, the very macro-steps that last brought the
+        target home from a fresh layout. Otherwise the most reliable path through the transitions
+        the workers achieved (`reached`; cost ``-log(success rate)`` per macro-step). Abstract
+        states are not Markov: two paths into one node can leave the tools in places that suit
+        the next macro-step differently (seed 3 found its goal through one path, the shortest
+        plan came in through another, and from there neither the drag worker nor the scripted
+        oracle could drag: 0 of 10), so replaying what worked keeps the plan's start states
+        the ones its workers succeeded from."""
+        if self.config.replay_goal_history and self.goal_history:
+            by_label = {m.label: m for m in self.macro_steps}
+            return [by_label[label] for label in self.goal_history]
         path = most_reliable_path(self.reached, self.root)
         return None if path is None else [self.macro_steps[a] for a in path]
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -81,7 +82,8 @@ def run_worker(
     """Run the worker greedily k times (release macro-steps need no worker).
 
     Returns (success, steps, end state, end abstract state, closeness) per run, where closeness is
-    1 on success, else the fraction of the macro-step's starting distance the worker closed.
+    1 on success, else the fraction of the macro-step's starting distance the worker closed; the
+    end state's ``history`` is its start state's plus this macro-step.
     """
     env = make_subtask_env(config, macro, pool)
     results = []
@@ -100,6 +102,7 @@ def run_worker(
         success = bool(info["is_success"])
         closed = 1.0 - info["distance"] / start_distance if start_distance > 0 else 0.0
         closeness = 1.0 if success else float(np.clip(closed, 0.0, 1.0))
-        results.append((success, steps, world.get_state(), world.abstract_state(), closeness))
+        end = dataclasses.replace(world.get_state(), history=(*env.unwrapped.start_history, macro.label))
+        results.append((success, steps, end, world.abstract_state(), closeness))
     env.close()
     return results

@@ -46,6 +46,8 @@ class SubtaskEnv(FlatlandEnv):
         self.approach_scale = float(approach_scale) if self.macro_step.kind == GOAL else 0.0
         self.start_states: list[WorldState] = []
         self.set_start_states(start_states or [])
+        self.start_history: tuple[str, ...] = ()
+        """The `WorldState.history` of the state the current episode started from."""
         self.action_space = spaces.Box(-1.0, 1.0, (self.world.n_joints,), np.float32)
         self.observation_space = self.observer.space
         self._steps = 0
@@ -61,8 +63,10 @@ class SubtaskEnv(FlatlandEnv):
         if self.start_states:
             pick = int(self.np_random.integers(len(self.start_states)))
             self.world.set_state(self.start_states[pick])
+            self.start_history = self.start_states[pick].history
         else:
             self.world.reset(self.np_random)
+            self.start_history = ()
         self._steps = 0
         self._distance = self.world.distance(self.macro_step)
         self._approach = self._approach_distance()

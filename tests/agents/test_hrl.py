@@ -3,6 +3,7 @@ checkpoints round-trip with weights_only, and flatland-train writes a resumable 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -55,6 +56,9 @@ def test_trainer_checkpoint_round_trip(tmp_path: Path) -> None:
     assert restored.iteration == 3 and restored.env_steps == trainer.env_steps
     assert set(restored.workers) == set(trainer.workers)
     assert restored.edges == trainer.edges
+    assert {n: [s.history for s in p] for n, p in restored.pools.items()} == {
+        n: [s.history for s in p] for n, p in trainer.pools.items()
+    }
     obs = np.asarray(trainer.root, np.float32)
     torch.testing.assert_close(restored.manager.q_values(obs), trainer.manager.q_values(obs))
     # the two continue identically
@@ -244,3 +248,42 @@ def test_a_worker_that_partly_succeeds_is_trained_again(
     runs = trainer._train_and_run(worker, None)
     assert len(trainings) == expected_trainings and all(w is worker for w in trainings)
     assert sum(r[0] for r in runs) == wins_per_try[expected_trainings - 1]  # the last runs are kept
+
+
+def test_end_states_remember_the_macro_steps_that_led_there() -> None:
+    cfg = profile_config("smoke", inputs="state")
+    trainer = HRLTrainer(cfg)
+    first, second = trainer.macro_steps[0], trainer.macro_steps[1]
+    runs = run_worker(cfg, None, first, None, seed=0)  # from fresh layouts: an empty history
+    assert all(r[2].history == (first.label,) for r in runs)
+    again = run_worker(cfg, None, second, [r[2] for r in runs], seed=1)
+    assert all(r[2].history == (first.label, second.label) for r in again)
+
+
+@pytest.mark.parametrize("replay", [True, False])
+def test_the_plan_replays_the_macro_steps_that_brought_the_target_home(
+    monkeypatch: pytest.MonkeyPatch, replay: bool
+) -> None:
+    trainer = HRLTrainer(profile_config("smoke", inputs="state", replay_goal_history=replay))
+    steps, root = trainer.macro_steps, trainer.root
+    goal_index = next(i for i, m in enumerate(steps) if m.kind == "goal")
+    a, goal_node = (root[0] ^ 1, *root[1:]), (root[0] ^ 1, *root[1:-1], 1)
+    trainer.reached = {(root, 0): (a, 1.0), (a, goal_index): (goal_node, 1.0)}  # the shortest way
+    start = run_worker(trainer.config, None, steps[0], None, seed=0)[0][2]
+    lucky, usual = (steps[1].label, steps[2].label, steps[0].label), (steps[3].label, steps[0].label)
+    histories = [usual, lucky, lucky]  # the successful runs' start states came in two ways
+
+    def goal_runs(worker: object, pool: object) -> list[tuple]:  # a drag that worked from these histories
+        return [
+            (True, 10, dataclasses.replace(start, history=(*h, steps[goal_index].label)), goal_node, 1.0)
+            for h in histories
+        ]
+
+    monkeypatch.setattr(trainer, "_train_and_run", goal_runs)
+    trainer.node = a
+    assert trainer.step(action=goal_index)["goal"]
+    assert trainer.goal_history == (*lucky, steps[goal_index].label)  # the more common one
+    if replay:
+        assert [m.label for m in trainer.planned_sequence()] == list(trainer.goal_history)
+    else:
+        assert trainer.planned_sequence() == [steps[0], steps[goal_index]]
