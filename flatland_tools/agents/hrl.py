@@ -162,9 +162,10 @@ class HRLTrainer:
                 return chunk
         return max(1, cfg.max_chunks)
 
-    def step(self, action: int | None = None, practice: bool = False) -> dict[str, Any]:
+    def step(self, action: int | None = None, practice: bool = False, max_depth: int | None = None) -> dict[str, Any]:
         """One manager decision (`action`: a forced one instead of the manager's; `practice`: train
-        the worker even if it already succeeds here); returns the iteration's metrics."""
+        the worker even if it already succeeds here; `max_depth`: the episode's length in decisions
+        instead of the config's); returns the iteration's metrics."""
         cfg = self.config
         obs = np.asarray(self.node, np.float32)
         if action is None:
@@ -235,7 +236,7 @@ class HRLTrainer:
             "goal": goal,
         }
         self.node = next_node
-        if goal or self.depth >= cfg.max_depth:
+        if goal or self.depth >= (cfg.max_depth if max_depth is None else max_depth):
             self.node, self.depth = self._episode_start(), 0
         return metrics
 
@@ -338,7 +339,8 @@ class HRLTrainer:
                 return
             self.node, self.depth = self.root, 0
             for macro in plan:
-                metrics = self.step(action=self.macro_steps.index(macro), practice=True)
+                # the plan may be longer than a manager episode (a replayed history spans restarts)
+                metrics = self.step(action=self.macro_steps.index(macro), practice=True, max_depth=len(plan))
                 if callback is not None:
                     callback(metrics)
                 if metrics["worker_success"] < self.config.success_threshold or metrics["goal"]:

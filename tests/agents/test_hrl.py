@@ -287,3 +287,23 @@ def test_the_plan_replays_the_macro_steps_that_brought_the_target_home(
         assert [m.label for m in trainer.planned_sequence()] == list(trainer.goal_history)
     else:
         assert trainer.planned_sequence() == [steps[0], steps[goal_index]]
+
+
+def test_polish_follows_a_plan_longer_than_a_manager_episode(monkeypatch: pytest.MonkeyPatch) -> None:
+    trainer = HRLTrainer(profile_config("smoke", inputs="state", max_depth=2, replay_goal_history=True))
+    root = trainer.root
+    plan = [m for m in trainer.macro_steps if m.kind == "pair"][:3]
+    trainer.goal_history = tuple(m.label for m in plan)  # 3 macro-steps, more than max_depth
+    nodes = [root, (1 - root[0], *root[1:]), (1 - root[0], 1 - root[1], *root[2:])]
+    nodes.append((*nodes[2][:2], 1 - root[2], *root[3:]))
+    start = run_worker(trainer.config, None, plan[0], None, seed=0)[0][2]
+
+    def each_step_works(worker: Worker, pool: object) -> list[tuple]:
+        reached = nodes[plan.index(worker.macro) + 1]
+        return [(True, 10, start, reached, 1.0)] * trainer.config.k_start_states
+
+    monkeypatch.setattr(trainer, "_train_and_run", each_step_works)
+    monkeypatch.setattr(trainer, "_already_done", lambda macro, pool: False)
+    visited: list[str] = []
+    trainer.polish(1, callback=lambda metrics: visited.append(metrics["node"]))
+    assert visited == ["".join(map(str, n)) for n in nodes[:3]]  # no restart after 2 decisions
