@@ -71,8 +71,9 @@ class HRLConfig:
     node it built a working T, and never tried there again). 0 = the paper's one try."""
     replay_goal_history: bool = False
     """Plan (`HRLTrainer.planned_sequence`, which `--polish`, evaluation and distillation follow) by
-    replaying the macro-steps that last brought the target home from a fresh layout, instead of
-    the most reliable path through the discovered abstract transitions."""
+    replaying the shortest sequence of macro-steps that brought the target home from a fresh layout
+    (`HRLTrainer.goal_history`), instead of the most reliable path through the discovered abstract
+    transitions."""
     goal_approach_scale: float = 5.0
     """Worker reward per metre the nearest tool magnet gains on the target in the target-to-goal
     macro-step (0 = the paper's reward, which pays only once the target moves)."""

@@ -92,8 +92,9 @@ class HRLTrainer:
         self.reached: dict[tuple[Node, int], tuple[Node, float]] = {}
         """(node, macro index) -> (the node it led to when it worked, latest success rate there)."""
         self.goal_history: tuple[str, ...] | None = None
-        """The macro-steps (labels) that last brought the target home from a fresh layout: the
-        most common `WorldState.history` among the successful runs of the latest goal decision."""
+        """The macro-steps (labels) of the shortest way from a fresh layout that brought the target
+        home so far: the shortest `WorldState.history` among the successful goal runs (a history
+        can hold loops, e.g. a grasp and its release, picked up on the way to a restart node)."""
         self._masks: dict[Node, np.ndarray] = {}
         self.node = self.root
         self.depth = 0
@@ -200,9 +201,11 @@ class HRLTrainer:
                 kept.extend(ends[next_node])
                 del kept[: -cfg.pool_size]
         goal = bool(next_node[-1])
-        if goal:
+        if goal:  # keep the shortest way home seen so far (of equal ones, the most common)
             histories = [r[2].history for r in successes if r[3] == next_node]
-            self.goal_history = max(set(histories), key=histories.count)
+            shortest = min(histories, key=lambda h: (len(h), -histories.count(h)))
+            if self.goal_history is None or len(shortest) < len(self.goal_history):
+                self.goal_history = shortest
         moved = next_node != self.node  # staying put (a failed macro-step) earns no novelty
         # learning progress: how much closer (on average) the worker now gets than last time here
         competence = float(np.mean([r[4] for r in runs]))
@@ -311,8 +314,8 @@ class HRLTrainer:
     def planned_sequence(self) -> list[MacroStep] | None:
         """The sequence to follow from the root to the goal, or None if no goal was reached.
 
-        With `replay_goal_history`: `goal_history`, the very macro-steps that last brought the
-        target home from a fresh layout. Otherwise the most reliable path through the transitions
+        With `replay_goal_history`: `goal_history`, the shortest sequence of macro-steps that
+        brought the target home from a fresh layout. Otherwise the most reliable path through the transitions
         the workers achieved (`reached`; cost ``-log(success rate)`` per macro-step). Abstract
         states are not Markov: two paths into one node can leave the tools in places that suit
         the next macro-step differently (seed 3 found its goal through one path, the shortest

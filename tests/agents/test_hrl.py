@@ -270,8 +270,8 @@ def test_the_plan_replays_the_macro_steps_that_brought_the_target_home(
     a, goal_node = (root[0] ^ 1, *root[1:]), (root[0] ^ 1, *root[1:-1], 1)
     trainer.reached = {(root, 0): (a, 1.0), (a, goal_index): (goal_node, 1.0)}  # the shortest way
     start = run_worker(trainer.config, None, steps[0], None, seed=0)[0][2]
-    lucky, usual = (steps[1].label, steps[2].label, steps[0].label), (steps[3].label, steps[0].label)
-    histories = [usual, lucky, lucky]  # the successful runs' start states came in two ways
+    longer, shorter = (steps[1].label, steps[2].label, steps[0].label), (steps[3].label, steps[0].label)
+    histories = [shorter, longer, longer]  # the successful runs' start states came in two ways
 
     def goal_runs(worker: object, pool: object) -> list[tuple]:  # a drag that worked from these histories
         return [
@@ -282,7 +282,11 @@ def test_the_plan_replays_the_macro_steps_that_brought_the_target_home(
     monkeypatch.setattr(trainer, "_train_and_run", goal_runs)
     trainer.node = a
     assert trainer.step(action=goal_index)["goal"]
-    assert trainer.goal_history == (*lucky, steps[goal_index].label)  # the more common one
+    assert trainer.goal_history == (*shorter, steps[goal_index].label)  # the shorter one
+    trainer.node = a
+    histories = [longer, longer, longer]  # a longer way home does not replace it
+    assert trainer.step(action=goal_index)["goal"]
+    assert trainer.goal_history == (*shorter, steps[goal_index].label)
     if replay:
         assert [m.label for m in trainer.planned_sequence()] == list(trainer.goal_history)
     else:
