@@ -84,7 +84,7 @@ def trainer_state_dict(trainer: HRLTrainer) -> dict[str, Any]:
         "edges": [
             [list(node), action, list(nxt), rate, steps] for (node, action), (nxt, rate, steps) in trainer.edges.items()
         ],
-        "goal_history": None if trainer.goal_history is None else list(trainer.goal_history),
+        "goal_paths": [[list(h), wins, n] for h, (wins, n) in trainer.goal_paths.items()],
         "rng": trainer.rng.bit_generator.state,
         "torch_rng": torch.get_rng_state(),
     }
@@ -170,8 +170,7 @@ def load_trainer(state: dict[str, Any], source: str = "checkpoint") -> HRLTraine
         trainer.reached = {(tuple(n), int(a)): (tuple(x), float(r)) for n, a, x, r in state["reached"]}
     else:  # checkpoints from before `reached`: the edges whose latest attempt moved on
         trainer.reached = {k: (nxt, rate) for k, (nxt, rate, _) in trainer.edges.items() if nxt != k[0]}
-    history = state.get("goal_history")  # absent in checkpoints from before it
-    trainer.goal_history = None if history is None else tuple(history)
+    trainer.goal_paths = {tuple(h): [int(w), int(n)] for h, w, n in state.get("goal_paths", [])}
     trainer.rng.bit_generator.state = state["rng"]
     torch.set_rng_state(state["torch_rng"])
     return trainer
@@ -185,7 +184,7 @@ def init_trainer_from(state: dict[str, Any], config: HRLConfig, source: str = "c
     the workers achieved (``reached``: which macro-step led from which abstract state to which, a
     property of the scene, so ``--polish`` can follow the plan on the new backend; their success
     rates are re-measured there), and the macro-steps that last brought the target home
-    (``goal_history``). Left empty, since they are measured on one backend: the
+    (``goal_paths``). Left empty, since they are measured on one backend: the
     start-state pools, the latest ``edges``, the workers' ``competence`` and training records.
     Iteration and env-step counters start at 0.
     Raises ``ValueError`` if `config`'s scene or inputs differ from the checkpoint's.
@@ -201,8 +200,7 @@ def init_trainer_from(state: dict[str, Any], config: HRLConfig, source: str = "c
     trainer.novelty.load_state_dict(state["novelty"])
     _load_workers(trainer, state["workers"], trained, source, records=False)
     trainer.reached = {(tuple(n), int(a)): (tuple(x), float(r)) for n, a, x, r in state.get("reached", [])}
-    history = state.get("goal_history")
-    trainer.goal_history = None if history is None else tuple(history)
+    trainer.goal_paths = {tuple(h): [int(w), int(n)] for h, w, n in state.get("goal_paths", [])}
     return trainer
 
 

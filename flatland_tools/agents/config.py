@@ -71,7 +71,7 @@ class HRLConfig:
     node it built a working T, and never tried there again). 0 = the paper's one try."""
     replay_goal_history: bool = False
     """Plan (`HRLTrainer.planned_sequence`, which `--polish`, evaluation and distillation follow) by
-    replaying the shortest sequence of macro-steps that brought the target home from a fresh layout
+    replaying the sequence of macro-steps after which the drag worked most often from a fresh layout
     (`HRLTrainer.goal_history`), instead of the most reliable path through the discovered abstract
     transitions."""
     goal_approach_scale: float = 5.0

@@ -186,7 +186,7 @@ def distill_trainer(
     student.pools = {node: [s.copy() for s in states] for node, states in teacher.pools.items()}
     student.edges = dict(teacher.edges)
     student.reached = dict(teacher.reached)
-    student.goal_history = teacher.goal_history
+    student.goal_paths = {h: list(t) for h, t in teacher.goal_paths.items()}
     student.competence = dict(teacher.competence)
     student.iteration, student.env_steps = teacher.iteration, teacher.env_steps
     if students is not None:  # the earlier distillation's labelled steps count too

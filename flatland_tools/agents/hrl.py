@@ -91,10 +91,9 @@ class HRLTrainer:
         self.competence: dict[tuple[Node, int], float] = {}
         self.reached: dict[tuple[Node, int], tuple[Node, float]] = {}
         """(node, macro index) -> (the node it led to when it worked, latest success rate there)."""
-        self.goal_history: tuple[str, ...] | None = None
-        """The macro-steps (labels) of the shortest way from a fresh layout that brought the target
-        home so far: the shortest `WorldState.history` among the successful goal runs (a history
-        can hold loops, e.g. a grasp and its release, picked up on the way to a restart node)."""
+        self.goal_paths: dict[tuple[str, ...], list[int]] = {}
+        """Start-state history of target-to-goal runs -> [successes, runs]: how often the drag
+        worked after each way of building the tool (see `goal_history`)."""
         self._masks: dict[Node, np.ndarray] = {}
         self.node = self.root
         self.depth = 0
@@ -201,11 +200,11 @@ class HRLTrainer:
                 kept.extend(ends[next_node])
                 del kept[: -cfg.pool_size]
         goal = bool(next_node[-1])
-        if goal:  # keep the shortest way home seen so far (of equal ones, the most common)
-            histories = [r[2].history for r in successes if r[3] == next_node]
-            shortest = min(histories, key=lambda h: (len(h), -histories.count(h)))
-            if self.goal_history is None or len(shortest) < len(self.goal_history):
-                self.goal_history = shortest
+        if macro.kind == GOAL:
+            for won, _, end, _, _ in runs:
+                tally = self.goal_paths.setdefault(end.history[:-1], [0, 0])
+                tally[0] += int(won)
+                tally[1] += 1
         moved = next_node != self.node  # staying put (a failed macro-step) earns no novelty
         # learning progress: how much closer (on average) the worker now gets than last time here
         competence = float(np.mean([r[4] for r in runs]))
@@ -264,6 +263,19 @@ class HRLTrainer:
                 break
         return runs
 
+    @property
+    def goal_history(self) -> tuple[str, ...] | None:
+        """The macro-steps (labels) of the way home that worked best: of the start-state histories
+        from which a target-to-goal run succeeded, the one with the highest smoothed success rate
+        ``(wins + 1) / (runs + 2)`` (the shorter one on ties), plus the drag; None before any goal.
+        A history can hold loops (a grasp and its release) picked up on the way to a restart node."""
+        won = [(h, w, n) for h, (w, n) in self.goal_paths.items() if w > 0]
+        if not won:
+            return None
+        best = max(won, key=lambda hwn: ((hwn[1] + 1) / (hwn[2] + 2), -len(hwn[0])))[0]
+        drag = next(m for m in self.macro_steps if m.kind == GOAL)
+        return (*best, drag.label)
+
     def _untried_goal(self, node: Node) -> int | None:
         """With `try_goal_at_new_nodes`: the target-to-goal macro-step's index if it is allowed at
         `node` and was never tried there (no edge recorded), else None."""
@@ -314,8 +326,8 @@ class HRLTrainer:
     def planned_sequence(self) -> list[MacroStep] | None:
         """The sequence to follow from the root to the goal, or None if no goal was reached.
 
-        With `replay_goal_history`: `goal_history`, the shortest sequence of macro-steps that
-        brought the target home from a fresh layout. Otherwise the most reliable path through the transitions
+        With `replay_goal_history`: `goal_history`, the sequence of macro-steps after which the
+        drag worked most often from a fresh layout. Otherwise the most reliable path through the transitions
         the workers achieved (`reached`; cost ``-log(success rate)`` per macro-step). Abstract
         states are not Markov: two paths into one node can leave the tools in places that suit
         the next macro-step differently (seed 3 found its goal through one path, the shortest

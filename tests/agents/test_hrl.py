@@ -261,45 +261,50 @@ def test_end_states_remember_the_macro_steps_that_led_there() -> None:
 
 
 @pytest.mark.parametrize("replay", [True, False])
-def test_the_plan_replays_the_macro_steps_that_brought_the_target_home(
-    monkeypatch: pytest.MonkeyPatch, replay: bool
-) -> None:
+def test_the_plan_replays_the_way_home_that_worked_best(monkeypatch: pytest.MonkeyPatch, replay: bool) -> None:
     trainer = HRLTrainer(profile_config("smoke", inputs="state", replay_goal_history=replay))
     steps, root = trainer.macro_steps, trainer.root
     goal_index = next(i for i, m in enumerate(steps) if m.kind == "goal")
-    a, goal_node = (root[0] ^ 1, *root[1:]), (root[0] ^ 1, *root[1:-1], 1)
+    drag = steps[goal_index].label
+    a, goal_node = (1 - root[0], *root[1:]), (1 - root[0], *root[1:-1], 1)
     trainer.reached = {(root, 0): (a, 1.0), (a, goal_index): (goal_node, 1.0)}  # the shortest way
     start = run_worker(trainer.config, None, steps[0], None, seed=0)[0][2]
     longer, shorter = (steps[1].label, steps[2].label, steps[0].label), (steps[3].label, steps[0].label)
-    histories = [shorter, longer, longer]  # the successful runs' start states came in two ways
+    outcomes = [(shorter, True), (longer, True), (longer, True)]  # (start state's history, drag worked)
 
-    def goal_runs(worker: object, pool: object) -> list[tuple]:  # a drag that worked from these histories
+    def goal_runs(worker: object, pool: object) -> list[tuple]:
         return [
-            (True, 10, dataclasses.replace(start, history=(*h, steps[goal_index].label)), goal_node, 1.0)
-            for h in histories
+            (won, 10, dataclasses.replace(start, history=(*h, drag)), goal_node if won else a, 1.0)
+            for h, won in outcomes
         ]
 
     monkeypatch.setattr(trainer, "_train_and_run", goal_runs)
+    assert trainer.goal_history is None
     trainer.node = a
     assert trainer.step(action=goal_index)["goal"]
-    assert trainer.goal_history == (*shorter, steps[goal_index].label)  # the shorter one
-    trainer.node = a
-    histories = [longer, longer, longer]  # a longer way home does not replace it
-    assert trainer.step(action=goal_index)["goal"]
-    assert trainer.goal_history == (*shorter, steps[goal_index].label)
+    assert trainer.goal_paths == {shorter: [1, 1], longer: [2, 2]}
+    assert trainer.goal_history == (*longer, drag)  # 3/4 beats 2/3 (smoothed)
     if replay:
-        assert [m.label for m in trainer.planned_sequence()] == list(trainer.goal_history)
+        assert [m.label for m in trainer.planned_sequence()] == [*longer, drag]
     else:
         assert trainer.planned_sequence() == [steps[0], steps[goal_index]]
+    outcomes = [(longer, False), (longer, False), (shorter, True)]  # the longer way stops working
+    trainer.node = a
+    trainer.step(action=goal_index)
+    assert trainer.goal_paths == {shorter: [2, 2], longer: [2, 4]}
+    assert trainer.goal_history == (*shorter, drag)
 
 
 def test_polish_follows_a_plan_longer_than_a_manager_episode(monkeypatch: pytest.MonkeyPatch) -> None:
     trainer = HRLTrainer(profile_config("smoke", inputs="state", max_depth=2, replay_goal_history=True))
     root = trainer.root
     plan = [m for m in trainer.macro_steps if m.kind == "pair"][:3]
-    trainer.goal_history = tuple(m.label for m in plan)  # 3 macro-steps, more than max_depth
+    plan.append(next(m for m in trainer.macro_steps if m.kind == "goal"))
+    trainer.goal_paths = {tuple(m.label for m in plan[:-1]): [1, 1]}  # 4 macro-steps, more than max_depth
+    assert trainer.planned_sequence() == plan
     nodes = [root, (1 - root[0], *root[1:]), (1 - root[0], 1 - root[1], *root[2:])]
     nodes.append((*nodes[2][:2], 1 - root[2], *root[3:]))
+    nodes.append((*nodes[3][:-1], 1))
     start = run_worker(trainer.config, None, plan[0], None, seed=0)[0][2]
 
     def each_step_works(worker: Worker, pool: object) -> list[tuple]:
@@ -310,4 +315,4 @@ def test_polish_follows_a_plan_longer_than_a_manager_episode(monkeypatch: pytest
     monkeypatch.setattr(trainer, "_already_done", lambda macro, pool: False)
     visited: list[str] = []
     trainer.polish(1, callback=lambda metrics: visited.append(metrics["node"]))
-    assert visited == ["".join(map(str, n)) for n in nodes[:3]]  # no restart after 2 decisions
+    assert visited == ["".join(map(str, n)) for n in nodes[:4]]  # no restart after 2 decisions
