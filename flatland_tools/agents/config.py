@@ -74,6 +74,10 @@ class HRLConfig:
     replaying the sequence of macro-steps after which the drag worked most often from a fresh layout
     (`HRLTrainer.goal_history`), instead of the most reliable path through the discovered abstract
     transitions."""
+    polish_practice: bool = True
+    """During `HRLTrainer.polish`: train every worker along the plan at least one chunk (True), or
+    only those that fail there (False: a worker that succeeds at least `skip_training_above` is
+    only run). Seed 3's drag worker went from 60-100% to 0% over rounds of practice along its plan."""
     goal_approach_scale: float = 5.0
     """Worker reward per metre the nearest tool magnet gains on the target in the target-to-goal
     macro-step (0 = the paper's reward, which pays only once the target moves)."""

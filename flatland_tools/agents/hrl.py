@@ -346,8 +346,9 @@ class HRLTrainer:
 
     def polish(self, rounds: int, callback: Callable[[dict[str, Any]], None] | None = None) -> None:
         """Follow the planned sequence from the root `rounds` times with forced decisions: every
-        worker along it practises there (at least one training chunk), and each node's start
-        states are refreshed with the end states of the plan's own path."""
+        worker along it practises there (at least one training chunk; with `polish_practice` off,
+        only those that fail there), and the end states of the plan's own path join each node's
+        start states."""
         for _ in range(rounds):
             plan = self.planned_sequence()
             if plan is None:
@@ -355,7 +356,9 @@ class HRLTrainer:
             self.node, self.depth = self.root, 0
             for macro in plan:
                 # the plan may be longer than a manager episode (a replayed history spans restarts)
-                metrics = self.step(action=self.macro_steps.index(macro), practice=True, max_depth=len(plan))
+                metrics = self.step(
+                    action=self.macro_steps.index(macro), practice=self.config.polish_practice, max_depth=len(plan)
+                )
                 if callback is not None:
                     callback(metrics)
                 if metrics["worker_success"] < self.config.success_threshold or metrics["goal"]:
