@@ -64,11 +64,14 @@ class HRLConfig:
     greedy success after 65k steps). Not shown to help yet: with it, seeds 2 and 3 tried the drag
     at such nodes but found no goal in ~43 min each (the shared drag worker did not learn there)."""
     promising_retries: int = 0
-    """A decision whose worker, after training, succeeds in some but fewer than `success_threshold`
-    of its k runs trains it again (another `max_chunks` round) and reruns it, up to this many more
-    times: a skill that has begun to work gets the budget to finish there, instead of waiting for
-    the manager to pick it again (seed 2 reached 2 of 5 drags with a fresh drag worker at the one
-    node it built a working T, and never tried there again). 0 = the paper's one try."""
+    """A decision whose worker, after training, shows promise (some of its k runs, or some episodes
+    of its last training chunk, succeeded) but stays below `success_threshold` trains it again
+    (another `max_chunks` round) and reruns it, up to this many more times: a skill that has begun
+    to work gets the budget to finish there, instead of waiting for the manager to pick it again
+    (a fresh drag worker's training success went 0.01-0.12 over 131k steps at a node where the
+    oracle drags 10/10; the run had stopped after 34k). 0 = the paper's one try. With 3 (and the
+    rest of ``configs/quick_state_retry.json``) seed 3 found its goal at decision 65; seeds 2 and 4
+    found none in ~50 min each."""
     replay_goal_history: bool = False
     """Plan (`HRLTrainer.planned_sequence`, which `--polish`, evaluation and distillation follow) by
     replaying the sequence of macro-steps after which the drag worked most often from a fresh layout
