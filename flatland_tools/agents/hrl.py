@@ -152,12 +152,9 @@ class HRLTrainer:
             rising_return = not math.isnan(mean_return) and mean_return > best + margin
             # a rare success (a drag that works 1 time in 30) is progress the return can hide
             rising_success = not math.isnan(success) and success > best_success
-            if rising_return or rising_success:
-                stale = 0
-                best = max(best, mean_return) if rising_return else best
-                best_success = max(best_success, success) if rising_success else best_success
-            else:
-                stale += 1
+            best = mean_return if rising_return else best
+            best_success = success if rising_success else best_success
+            stale = 0 if rising_return or rising_success else stale + 1
             if stale >= 2:
                 return chunk
         return max(1, cfg.max_chunks)
