@@ -81,6 +81,12 @@ class HRLConfig:
     """During `HRLTrainer.polish`: train every worker along the plan at least one chunk (True), or
     only those that fail there (False: a worker that succeeds at least `skip_training_above` is
     only run). Seed 3's drag worker went from 60-100% to 0% over rounds of practice along its plan."""
+    polish_chained: bool = False
+    """During `HRLTrainer.polish`: run each macro-step of the plan from the end states the previous
+    one reached in the same round (fresh layouts at the root), as an evaluation does, instead of
+    from its node's saved pool. Pools fed from pools drift to a few layouts along the chain (seed
+    3's drag node held start states from two layouts), so a plan can look reliable in polish and
+    fail when run from fresh layouts (seed 3: 0% over 100 episodes)."""
     goal_approach_scale: float = 5.0
     """Worker reward per metre the nearest tool magnet gains on the target in the target-to-goal
     macro-step (0 = the paper's reward, which pays only once the target moves)."""

@@ -95,6 +95,7 @@ class HRLTrainer:
         """Start-state history of target-to-goal runs -> [successes, runs]: how often the drag
         worked after each way of building the tool (see `goal_history`)."""
         self._masks: dict[Node, np.ndarray] = {}
+        self.last_ends: list[WorldState] = []
         self.node = self.root
         self.depth = 0
         self.iteration = 0
@@ -159,10 +160,18 @@ class HRLTrainer:
                 return chunk
         return max(1, cfg.max_chunks)
 
-    def step(self, action: int | None = None, practice: bool = False, max_depth: int | None = None) -> dict[str, Any]:
+    def step(
+        self,
+        action: int | None = None,
+        practice: bool = False,
+        max_depth: int | None = None,
+        starts: list[WorldState] | None = None,
+    ) -> dict[str, Any]:
         """One manager decision (`action`: a forced one instead of the manager's; `practice`: train
         the worker even if it already succeeds here; `max_depth`: the episode's length in decisions
-        instead of the config's); returns the iteration's metrics."""
+        instead of the config's; `starts`: start states instead of the node's pool); returns the
+        iteration's metrics. The successful runs' end states at the node reached are kept in
+        `last_ends`."""
         cfg = self.config
         obs = np.asarray(self.node, np.float32)
         if action is None:
@@ -170,7 +179,7 @@ class HRLTrainer:
         if action is None:
             action = self.manager.act(obs, mask=self.allowed(self.node))
         macro = self.macro_steps[action]
-        pool = self.pools.get(self.node)
+        pool = starts if starts is not None else self.pools.get(self.node)
         worker = self.workers.get(self.worker_key(macro, self.node))
         runs = None
         if (worker is not None and not practice) or macro.kind == RELEASE:
@@ -196,6 +205,7 @@ class HRLTrainer:
                 kept = self.pools.setdefault(next_node, [])
                 kept.extend(ends[next_node])
                 del kept[: -cfg.pool_size]
+        self.last_ends = [r[2] for r in successes if r[3] == next_node]
         goal = bool(next_node[-1])
         if macro.kind == GOAL:
             for won, _, end, _, _ in runs:
@@ -345,17 +355,23 @@ class HRLTrainer:
         """Follow the planned sequence from the root `rounds` times with forced decisions: every
         worker along it practises there (at least one training chunk; with `polish_practice` off,
         only those that fail there), and the end states of the plan's own path join each node's
-        start states."""
+        start states. With `polish_chained`, each macro-step starts from the end states the one
+        before reached in this round (fresh layouts at the root), not from its node's pool."""
         for _ in range(rounds):
             plan = self.planned_sequence()
             if plan is None:
                 return
             self.node, self.depth = self.root, 0
+            chain: list[WorldState] | None = None  # with polish_chained: this round's own end states
             for macro in plan:
                 # the plan may be longer than a manager episode (a replayed history spans restarts)
                 metrics = self.step(
-                    action=self.macro_steps.index(macro), practice=self.config.polish_practice, max_depth=len(plan)
+                    action=self.macro_steps.index(macro),
+                    practice=self.config.polish_practice,
+                    max_depth=len(plan),
+                    starts=chain,
                 )
+                chain = list(self.last_ends) if self.config.polish_chained else None
                 if callback is not None:
                     callback(metrics)
                 if metrics["worker_success"] < self.config.success_threshold or metrics["goal"]:

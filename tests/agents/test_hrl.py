@@ -316,3 +316,35 @@ def test_polish_follows_a_plan_longer_than_a_manager_episode(monkeypatch: pytest
     visited: list[str] = []
     trainer.polish(1, callback=lambda metrics: visited.append(metrics["node"]))
     assert visited == ["".join(map(str, n)) for n in nodes[:4]]  # no restart after 2 decisions
+
+
+@pytest.mark.parametrize("chained", [True, False])
+def test_chained_polish_starts_each_macro_step_where_the_last_one_ended(
+    monkeypatch: pytest.MonkeyPatch, chained: bool
+) -> None:
+    trainer = HRLTrainer(profile_config("smoke", inputs="state", replay_goal_history=True, polish_chained=chained))
+    root = trainer.root
+    plan = [m for m in trainer.macro_steps if m.kind == "pair"][:2]
+    plan.append(next(m for m in trainer.macro_steps if m.kind == "goal"))
+    trainer.goal_paths = {tuple(m.label for m in plan[:-1]): [1, 1]}
+    nodes = [root, (1 - root[0], *root[1:]), (1 - root[0], 1 - root[1], *root[2:])]
+    nodes.append((*nodes[2][:-1], 1))
+    fresh = run_worker(trainer.config, None, plan[0], None, seed=0)[0][2]
+    saved = dataclasses.replace(fresh, history=("saved",))
+    trainer.pools = {nodes[1]: [saved], nodes[2]: [saved]}
+    starts_seen: list[list | None] = []
+
+    def each_step_works(worker: Worker, pool: list | None) -> list[tuple]:
+        starts_seen.append(pool)
+        i = plan.index(worker.macro)
+        end = dataclasses.replace(fresh, history=(f"end of step {i}",))
+        return [(True, 10, end, nodes[i + 1], 1.0)] * trainer.config.k_start_states
+
+    monkeypatch.setattr(trainer, "_train_and_run", each_step_works)
+    monkeypatch.setattr(trainer, "_already_done", lambda macro, pool: False)
+    trainer.polish(1)
+    assert starts_seen[0] is None  # the root: fresh layouts either way
+    if chained:  # this round's own end states, not the node's saved ones
+        assert [{s.history for s in p} for p in starts_seen[1:]] == [{("end of step 0",)}, {("end of step 1",)}]
+    else:
+        assert all(p[0].history == ("saved",) for p in starts_seen[1:])
