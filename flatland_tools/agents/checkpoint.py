@@ -90,6 +90,11 @@ def trainer_state_dict(trainer: HRLTrainer) -> dict[str, Any]:
     }
 
 
+def _goal_paths(state: Mapping[str, Any]) -> dict[tuple[str, ...], list[int]]:
+    """`HRLTrainer.goal_paths` from a checkpoint (empty for checkpoints from before it)."""
+    return {tuple(h): [int(w), int(n)] for h, w, n in state.get("goal_paths", [])}
+
+
 def trained_with(config: Mapping[str, Any]) -> str:
     """``inputs=X on scene=Y``: the settings a checkpoint's networks were built for."""
     return f"inputs={config.get('inputs')} on scene={config.get('scene')}"
@@ -170,7 +175,7 @@ def load_trainer(state: dict[str, Any], source: str = "checkpoint") -> HRLTraine
         trainer.reached = {(tuple(n), int(a)): (tuple(x), float(r)) for n, a, x, r in state["reached"]}
     else:  # checkpoints from before `reached`: the edges whose latest attempt moved on
         trainer.reached = {k: (nxt, rate) for k, (nxt, rate, _) in trainer.edges.items() if nxt != k[0]}
-    trainer.goal_paths = {tuple(h): [int(w), int(n)] for h, w, n in state.get("goal_paths", [])}
+    trainer.goal_paths = _goal_paths(state)
     trainer.rng.bit_generator.state = state["rng"]
     torch.set_rng_state(state["torch_rng"])
     return trainer
@@ -200,7 +205,7 @@ def init_trainer_from(state: dict[str, Any], config: HRLConfig, source: str = "c
     trainer.novelty.load_state_dict(state["novelty"])
     _load_workers(trainer, state["workers"], trained, source, records=False)
     trainer.reached = {(tuple(n), int(a)): (tuple(x), float(r)) for n, a, x, r in state.get("reached", [])}
-    trainer.goal_paths = {tuple(h): [int(w), int(n)] for h, w, n in state.get("goal_paths", [])}
+    trainer.goal_paths = _goal_paths(state)
     return trainer
 
 

@@ -39,7 +39,7 @@ from flatland_tools.agents.config import PROFILES, HRLConfig, profile_config
 from flatland_tools.agents.curiosity import NoveltyBonus
 from flatland_tools.agents.ddqn import DDQNAgent
 from flatland_tools.agents.masks import holds_in_all, macro_step_mask
-from flatland_tools.agents.planning import Node, most_reliable_path
+from flatland_tools.agents.planning import Node, best_history, most_reliable_path
 from flatland_tools.agents.ppo import PPOConfig, make_vec_env, train_ppo
 from flatland_tools.agents.workers import (
     StateKeyPolicy,
@@ -272,16 +272,12 @@ class HRLTrainer:
 
     @property
     def goal_history(self) -> tuple[str, ...] | None:
-        """The macro-steps (labels) of the way home that worked best: of the start-state histories
-        from which a target-to-goal run succeeded, the one with the highest smoothed success rate
-        ``(wins + 1) / (runs + 2)`` (the shorter one on ties), plus the drag; None before any goal.
-        A history can hold loops (a grasp and its release) picked up on the way to a restart node."""
-        won = [(h, w, n) for h, (w, n) in self.goal_paths.items() if w > 0]
-        if not won:
-            return None
-        best = max(won, key=lambda hwn: ((hwn[1] + 1) / (hwn[2] + 2), -len(hwn[0])))[0]
+        """The macro-steps (labels) of the way home that worked best (`best_history` of
+        `goal_paths`), plus the drag; None before any goal. A history can hold loops (a grasp and
+        its release) picked up on the way to a restart node."""
+        best = best_history(self.goal_paths)
         drag = next(m for m in self.macro_steps if m.kind == GOAL)
-        return (*best, drag.label)
+        return None if best is None else (*best, drag.label)
 
     def _untried_goal(self, node: Node) -> int | None:
         """With `try_goal_at_new_nodes`: the target-to-goal macro-step's index if it is allowed at

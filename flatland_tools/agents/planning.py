@@ -40,3 +40,13 @@ def most_reliable_path(
                 pushed += 1
                 heapq.heappush(heap, (new, pushed, nxt, [*path, action]))
     return None
+
+
+def best_history(tallies: Mapping[tuple[str, ...], list[int]]) -> tuple[str, ...] | None:
+    """Of the histories with at least one success in `tallies` (history -> [successes, runs]),
+    the one with the highest smoothed success rate ``(wins + 1) / (runs + 2)``, the shorter one on
+    ties; None if none succeeded."""
+    won = [(h, w, n) for h, (w, n) in tallies.items() if w > 0]
+    if not won:
+        return None
+    return max(won, key=lambda hwn: ((hwn[1] + 1) / (hwn[2] + 2), -len(hwn[0])))[0]
