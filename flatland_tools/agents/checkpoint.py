@@ -85,6 +85,7 @@ def trainer_state_dict(trainer: HRLTrainer) -> dict[str, Any]:
             [list(node), action, list(nxt), rate, steps] for (node, action), (nxt, rate, steps) in trainer.edges.items()
         ],
         "goal_paths": [[list(h), wins, n] for h, (wins, n) in trainer.goal_paths.items()],
+        "plan_pools": [[list(h), [world_state_to_dict(s) for s in states]] for h, states in trainer.plan_pools.items()],
         "rng": trainer.rng.bit_generator.state,
         "torch_rng": torch.get_rng_state(),
     }
@@ -176,6 +177,9 @@ def load_trainer(state: dict[str, Any], source: str = "checkpoint") -> HRLTraine
     else:  # checkpoints from before `reached`: the edges whose latest attempt moved on
         trainer.reached = {k: (nxt, rate) for k, (nxt, rate, _) in trainer.edges.items() if nxt != k[0]}
     trainer.goal_paths = _goal_paths(state)
+    trainer.plan_pools = {  # empty for checkpoints from before chained polish kept them
+        tuple(h): [world_state_from_dict(s) for s in states] for h, states in state.get("plan_pools", [])
+    }
     trainer.rng.bit_generator.state = state["rng"]
     torch.set_rng_state(state["torch_rng"])
     return trainer

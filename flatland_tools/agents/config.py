@@ -83,10 +83,13 @@ class HRLConfig:
     only run). Seed 3's drag worker went from 60-100% to 0% over rounds of practice along its plan."""
     polish_chained: bool = False
     """During `HRLTrainer.polish`: run each macro-step of the plan from the end states the previous
-    one reached in the same round (fresh layouts at the root), as an evaluation does, instead of
-    from its node's saved pool. Pools fed from pools drift to a few layouts along the chain (seed
-    3's drag node held start states from two layouts), so a plan can look reliable in polish and
-    fail when run from fresh layouts (seed 3: 0% over 100 episodes)."""
+    one reached in the same round (fresh layouts at the root), each in turn, as an evaluation does,
+    instead of from its node's saved pool; a worker that fails there trains from the chained states
+    gathered at its place in the plan over rounds (`HRLTrainer.plan_pools`). Pools fed from pools
+    drift to a few layouts along the chain (seed 3's drag node held start states from two layouts),
+    so a plan can look reliable in polish and fail when run from fresh layouts (seed 3: 0% over
+    100 episodes). A first version trained failing workers from this round's at most k states
+    alone (drawn with replacement, so fewer layouts still) and did not close the gap."""
     goal_approach_scale: float = 5.0
     """Worker reward per metre the nearest tool magnet gains on the target in the target-to-goal
     macro-step (0 = the paper's reward, which pays only once the target moves)."""

@@ -96,6 +96,10 @@ class HRLTrainer:
         worked after each way of building the tool (see `goal_history`)."""
         self._masks: dict[Node, np.ndarray] = {}
         self.last_ends: list[WorldState] = []
+        self.plan_pools: dict[tuple[str, ...], list[WorldState]] = {}
+        """With `polish_chained`: plan prefix (macro-step labels) -> the latest end states of
+        chained polish runs of that prefix from fresh layouts (keyed by the place in the plan, not
+        the node: a plan with a loop visits one node twice with the tools in different places)."""
         self.node = self.root
         self.depth = 0
         self.iteration = 0
@@ -166,12 +170,14 @@ class HRLTrainer:
         practice: bool = False,
         max_depth: int | None = None,
         starts: list[WorldState] | None = None,
+        train_from: list[WorldState] | None = None,
     ) -> dict[str, Any]:
         """One manager decision (`action`: a forced one instead of the manager's; `practice`: train
         the worker even if it already succeeds here; `max_depth`: the episode's length in decisions
-        instead of the config's; `starts`: start states instead of the node's pool); returns the
-        iteration's metrics. The successful runs' end states at the node reached are kept in
-        `last_ends`."""
+        instead of the config's; `starts`: start states run in turn instead of k draws from the
+        node's pool; `train_from`: the worker's training start states, if not those it is run
+        from); returns the iteration's metrics. The successful runs' end states at the node reached
+        are kept in `last_ends`."""
         cfg = self.config
         obs = np.asarray(self.node, np.float32)
         if action is None:
@@ -180,18 +186,20 @@ class HRLTrainer:
             action = self.manager.act(obs, mask=self.allowed(self.node))
         macro = self.macro_steps[action]
         pool = starts if starts is not None else self.pools.get(self.node)
+        training_pool = train_from if train_from is not None else pool
+        in_turn = starts is not None
         worker = self.workers.get(self.worker_key(macro, self.node))
         runs = None
         if (worker is not None and not practice) or macro.kind == RELEASE:
             # a worker learned elsewhere (or earlier) is tried before it is trained here
-            runs = self._run(worker, macro, pool)
+            runs = self._run(worker, macro, pool, in_turn)
             if macro.kind != RELEASE and np.mean([r[0] for r in runs]) < cfg.skip_training_above:
                 runs = None
         if runs is None:
             if self._already_done(macro, pool):
-                runs = self._run(worker, macro, pool)
+                runs = self._run(worker, macro, pool, in_turn)
             else:
-                runs = self._train_and_run(self.worker(macro, self.node), pool)
+                runs = self._train_and_run(self.worker(macro, self.node), pool, training_pool, in_turn)
         successes = [r for r in runs if r[0]]
         rate = len(successes) / len(runs)
         steps = float(np.mean([r[1] for r in successes])) if successes else float(cfg.worker_max_steps)
@@ -249,20 +257,29 @@ class HRLTrainer:
             self.node, self.depth = self._episode_start(), 0
         return metrics
 
-    def _run(self, worker: Worker | None, macro: MacroStep, pool: list[WorldState] | None) -> list[tuple]:
-        """`run_worker` k times from `pool` (counting the env steps)."""
-        runs = run_worker(self.config, worker, macro, pool, seed=int(self.rng.integers(2**31)))
+    def _run(
+        self, worker: Worker | None, macro: MacroStep, pool: list[WorldState] | None, in_turn: bool = False
+    ) -> list[tuple]:
+        """`run_worker` k times from `pool` (drawn, or `in_turn`), counting the env steps."""
+        runs = run_worker(self.config, worker, macro, pool, seed=int(self.rng.integers(2**31)), in_turn=in_turn)
         self.env_steps += sum(r[1] for r in runs)
         return runs
 
-    def _train_and_run(self, worker: Worker, pool: list[WorldState] | None) -> list[tuple]:
-        """Train `worker` (`train_worker_while_improving`), run it k times; while it shows promise
-        but too few of the runs succeed, train and run it again (at most `promising_retries` more
-        times). Promise: some of the k runs, or some episodes of the last training chunk, succeeded."""
+    def _train_and_run(
+        self,
+        worker: Worker,
+        pool: list[WorldState] | None,
+        train_from: list[WorldState] | None,
+        in_turn: bool = False,
+    ) -> list[tuple]:
+        """Train `worker` from `train_from` (`train_worker_while_improving`), run it k times from
+        `pool`; while it shows promise but too few of the runs succeed, train and run it again (at
+        most `promising_retries` more times). Promise: some of the k runs, or some episodes of the
+        last training chunk, succeeded."""
         cfg = self.config
         for _ in range(1 + max(0, cfg.promising_retries)):
-            self.train_worker_while_improving(worker, pool)
-            runs = self._run(worker, worker.macro, pool)
+            self.train_worker_while_improving(worker, train_from)
+            runs = self._run(worker, worker.macro, pool, in_turn)
             rate = float(np.mean([r[0] for r in runs]))
             trained_success = worker.success[-1] if worker.success else math.nan
             promising = rate > 0.0 or (not math.isnan(trained_success) and trained_success > 0.0)
@@ -351,21 +368,31 @@ class HRLTrainer:
         """Follow the planned sequence from the root `rounds` times with forced decisions: every
         worker along it practises there (at least one training chunk; with `polish_practice` off,
         only those that fail there), and the end states of the plan's own path join each node's
-        start states. With `polish_chained`, each macro-step starts from the end states the one
-        before reached in this round (fresh layouts at the root), not from its node's pool."""
+        start states. With `polish_chained`, each macro-step is run from the end states the one
+        before reached in this round (fresh layouts at the root), each in turn, not from its node's
+        pool, and a worker that fails there trains from `plan_pools`: the latest `pool_size` such
+        chained states at its place in the plan, gathered over rounds from fresh layouts, so their
+        variety does not drift away along the chain as pools fed from pools do."""
         for _ in range(rounds):
             plan = self.planned_sequence()
             if plan is None:
                 return
             self.node, self.depth = self.root, 0
             chain: list[WorldState] | None = None  # with polish_chained: this round's own end states
-            for macro in plan:
+            for index, macro in enumerate(plan):
+                train_from = None
+                if chain is not None:
+                    kept = self.plan_pools.setdefault(tuple(m.label for m in plan[:index]), [])
+                    kept.extend(s.copy() for s in chain)
+                    del kept[: -self.config.pool_size]
+                    train_from = list(kept)
                 # the plan may be longer than a manager episode (a replayed history spans restarts)
                 metrics = self.step(
                     action=self.macro_steps.index(macro),
                     practice=self.config.polish_practice,
                     max_depth=len(plan),
                     starts=chain,
+                    train_from=train_from,
                 )
                 chain = list(self.last_ends) if self.config.polish_chained else None
                 if callback is not None:

@@ -77,9 +77,16 @@ def act_greedy(policy: torch.nn.Module, obs: dict[str, np.ndarray]) -> np.ndarra
 
 
 def run_worker(
-    config: HRLConfig, worker: Worker | None, macro: MacroStep, pool: list[WorldState] | None, seed: int
+    config: HRLConfig,
+    worker: Worker | None,
+    macro: MacroStep,
+    pool: list[WorldState] | None,
+    seed: int,
+    in_turn: bool = False,
 ) -> list[tuple[bool, int, WorldState, Node, float]]:
-    """Run the worker greedily k times (release macro-steps need no worker).
+    """Run the worker greedily k times (release macro-steps need no worker), each from a start
+    state drawn from `pool` or, `in_turn`, from the pool's states one after another (cycling if
+    there are fewer than k), so that no start state is left out by chance.
 
     Returns (success, steps, end state, end abstract state, closeness) per run, where closeness is
     1 on success, else the fraction of the macro-step's starting distance the worker closed; the
@@ -88,7 +95,8 @@ def run_worker(
     env = make_subtask_env(config, macro, pool)
     results = []
     for i in range(config.k_start_states):
-        obs, info = env.reset(seed=seed + i)
+        options = {"start_index": i % len(pool)} if in_turn and pool else None
+        obs, info = env.reset(seed=seed + i, options=options)
         start_distance = info["distance"]
         done, steps = False, 0
         while not done:

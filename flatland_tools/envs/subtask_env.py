@@ -21,7 +21,8 @@ class SubtaskEnv(FlatlandEnv):
     magnet, so that a worker is paid for bringing a tool to the target before the target moves at all.
     Ends (terminated) on success, truncated after `max_steps`.
     Each reset starts from a state drawn from `start_states` (the k saved end states of the
-    previous macro-step), or from a fresh random layout when the pool is empty.
+    previous macro-step; ``options={"start_index": i}`` picks one), or from a fresh random layout
+    when the pool is empty.
     A release macro-step succeeds on its first step whatever the action.
     """
 
@@ -61,16 +62,31 @@ class SubtaskEnv(FlatlandEnv):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         if self.start_states:
-            pick = int(self.np_random.integers(len(self.start_states)))
+            pick = self._start_index(options)
             self.world.set_state(self.start_states[pick])
             self.start_history = self.start_states[pick].history
         else:
+            if options is not None and options.get("start_index") is not None:
+                raise ValueError("options['start_index'] needs start_states; this env starts from fresh layouts")
             self.world.reset(self.np_random)
             self.start_history = ()
         self._steps = 0
         self._distance = self.world.distance(self.macro_step)
         self._approach = self._approach_distance()
         return self.observer.observe(), self._info()
+
+    def _start_index(self, options: dict[str, Any] | None) -> int:
+        """``options["start_index"]`` (checked), else a random index into `start_states`."""
+        if options is None or options.get("start_index") is None:
+            return int(self.np_random.integers(len(self.start_states)))
+        index = options["start_index"]
+        is_integer = isinstance(index, (int, np.integer)) and not isinstance(index, bool)
+        if not is_integer or not 0 <= index < len(self.start_states):
+            raise ValueError(
+                f"options['start_index'] must be an integer in [0, {len(self.start_states)}) "
+                f"(an index into start_states), got {index!r}"
+            )
+        return int(index)
 
     def step(self, action: Any):
         cmd = self._check_action(action)

@@ -51,6 +51,8 @@ def test_trainer_checkpoint_round_trip(tmp_path: Path) -> None:
     cfg = profile_config("smoke", inputs="state", iterations=3)
     trainer = HRLTrainer(cfg)
     trainer.train(3)
+    chained = run_worker(cfg, None, trainer.macro_steps[0], None, seed=0)[0][2]
+    trainer.plan_pools = {(trainer.macro_steps[0].label,): [chained]}
     runs.save_checkpoint(tmp_path, trainer_state_dict(trainer))
     restored = load_trainer(runs.load_checkpoint(tmp_path))
     assert restored.iteration == 3 and restored.env_steps == trainer.env_steps
@@ -58,6 +60,9 @@ def test_trainer_checkpoint_round_trip(tmp_path: Path) -> None:
     assert restored.edges == trainer.edges
     assert {n: [s.history for s in p] for n, p in restored.pools.items()} == {
         n: [s.history for s in p] for n, p in trainer.pools.items()
+    }
+    assert {h: [s.history for s in p] for h, p in restored.plan_pools.items()} == {
+        h: [s.history for s in p] for h, p in trainer.plan_pools.items()
     }
     obs = np.asarray(trainer.root, np.float32)
     torch.testing.assert_close(restored.manager.q_values(obs), trainer.manager.q_values(obs))
@@ -239,13 +244,13 @@ def test_a_worker_that_partly_succeeds_is_trained_again(
     tries = iter(wins_per_try)
     monkeypatch.setattr(trainer, "train_worker_while_improving", lambda w, pool: trainings.append(w) or 1)
 
-    def scripted_runs(w: Worker, macro: object, pool: object) -> list[tuple]:
+    def scripted_runs(w: Worker, macro: object, pool: object, in_turn: bool = False) -> list[tuple]:
         wins = next(tries)
         return [(i < wins, 10, None, trainer.root, 0.0) for i in range(k)]
 
     worker.success.append(trained_success)  # the last training chunk's success rate
     monkeypatch.setattr(trainer, "_run", scripted_runs)
-    runs = trainer._train_and_run(worker, None)
+    runs = trainer._train_and_run(worker, None, None)
     assert len(trainings) == expected_trainings and all(w is worker for w in trainings)
     assert sum(r[0] for r in runs) == wins_per_try[expected_trainings - 1]  # the last runs are kept
 
@@ -260,6 +265,17 @@ def test_end_states_remember_the_macro_steps_that_led_there() -> None:
     assert all(r[2].history == (first.label, second.label) for r in again)
 
 
+def test_run_in_turn_starts_from_each_given_state_once_before_any_twice() -> None:
+    cfg = profile_config("smoke", inputs="state", k_start_states=5)
+    release = next(m for m in HRLTrainer(cfg).macro_steps if m.kind == "release")
+    fresh = run_worker(cfg, None, release, None, seed=0)[0][2]
+    pool = [dataclasses.replace(fresh, history=(name,)) for name in "abc"]
+    runs = run_worker(cfg, None, release, pool, seed=0, in_turn=True)
+    assert [r[2].history[0] for r in runs] == ["a", "b", "c", "a", "b"]
+    drawn = run_worker(cfg, None, release, pool, seed=0)  # k draws with replacement: some may repeat
+    assert {r[2].history[0] for r in drawn} <= set("abc")
+
+
 @pytest.mark.parametrize("replay", [True, False])
 def test_the_plan_replays_the_way_home_that_worked_best(monkeypatch: pytest.MonkeyPatch, replay: bool) -> None:
     trainer = HRLTrainer(profile_config("smoke", inputs="state", replay_goal_history=replay))
@@ -272,7 +288,7 @@ def test_the_plan_replays_the_way_home_that_worked_best(monkeypatch: pytest.Monk
     longer, shorter = (steps[1].label, steps[2].label, steps[0].label), (steps[3].label, steps[0].label)
     outcomes = [(shorter, True), (longer, True), (longer, True)]  # (start state's history, drag worked)
 
-    def goal_runs(worker: object, pool: object) -> list[tuple]:
+    def goal_runs(worker: object, pool: object, *_: object) -> list[tuple]:
         return [
             (won, 10, dataclasses.replace(start, history=(*h, drag)), goal_node if won else a, 1.0)
             for h, won in outcomes
@@ -307,7 +323,7 @@ def test_polish_follows_a_plan_longer_than_a_manager_episode(monkeypatch: pytest
     nodes.append((*nodes[3][:-1], 1))
     start = run_worker(trainer.config, None, plan[0], None, seed=0)[0][2]
 
-    def each_step_works(worker: Worker, pool: object) -> list[tuple]:
+    def each_step_works(worker: Worker, pool: object, *_: object) -> list[tuple]:
         reached = nodes[plan.index(worker.macro) + 1]
         return [(True, 10, start, reached, 1.0)] * trainer.config.k_start_states
 
@@ -334,7 +350,7 @@ def test_chained_polish_starts_each_macro_step_where_the_last_one_ended(
     trainer.pools = {nodes[1]: [saved], nodes[2]: [saved]}
     starts_seen: list[list | None] = []
 
-    def each_step_works(worker: Worker, pool: list | None) -> list[tuple]:
+    def each_step_works(worker: Worker, pool: list | None, *_: object) -> list[tuple]:
         starts_seen.append(pool)
         i = plan.index(worker.macro)
         end = dataclasses.replace(fresh, history=(f"end of step {i}",))
@@ -348,3 +364,41 @@ def test_chained_polish_starts_each_macro_step_where_the_last_one_ended(
         assert [{s.history for s in p} for p in starts_seen[1:]] == [{("end of step 0",)}, {("end of step 1",)}]
     else:
         assert all(p[0].history == ("saved",) for p in starts_seen[1:])
+
+
+def test_chained_polish_trains_from_the_states_gathered_at_its_place_in_the_plan(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    trainer = HRLTrainer(profile_config("smoke", inputs="state", replay_goal_history=True, polish_chained=True))
+    root = trainer.root
+    plan = [m for m in trainer.macro_steps if m.kind == "pair"][:2]
+    plan.append(next(m for m in trainer.macro_steps if m.kind == "goal"))
+    labels = [m.label for m in plan]
+    trainer.goal_paths = {tuple(labels[:-1]): [1, 1]}
+    nodes = [root, (1 - root[0], *root[1:]), (1 - root[0], 1 - root[1], *root[2:])]
+    nodes.append((*nodes[2][:-1], 1))
+    fresh = run_worker(trainer.config, None, plan[0], None, seed=0)[0][2]
+    trainer.pools = {nodes[1]: [fresh], nodes[2]: [fresh]}  # drifted node pools: never trained from
+    calls: list[tuple[list | None, list | None, bool]] = []
+    rounds = iter(range(100))
+    current = {"round": 0}
+
+    def fails_at_the_drag(worker: Worker, pool: list | None, train_from: list | None, in_turn: bool) -> list[tuple]:
+        calls.append((pool, train_from, in_turn))
+        i = plan.index(worker.macro)
+        if i == 0:
+            current["round"] = next(rounds)
+        end = dataclasses.replace(fresh, history=(f"round {current['round']}", *labels[: i + 1]))
+        won = i < 2  # the drag fails: every round stops there
+        return [(won, 10, end, nodes[i + 1] if won else nodes[i], 0.5)] * trainer.config.k_start_states
+
+    monkeypatch.setattr(trainer, "_train_and_run", fails_at_the_drag)
+    monkeypatch.setattr(trainer, "_already_done", lambda macro, pool: False)
+    trainer.polish(2)
+    assert [c[2] for c in calls] == [False, True, True] * 2  # fresh layouts, then in turn
+    assert calls[0][1] is None  # the root trains from fresh layouts
+    k = trainer.config.k_start_states
+    drag_second_round = calls[5][1]
+    assert [s.history[0] for s in drag_second_round] == ["round 0"] * k + ["round 1"] * k
+    assert [s.history[0] for s in calls[5][0]] == ["round 1"] * k  # run from this round's only
+    assert set(trainer.plan_pools) == {tuple(labels[:1]), tuple(labels[:2])}

@@ -100,6 +100,23 @@ def test_subtask_release_and_start_pool() -> None:
     assert terminated and info["is_success"]
 
 
+def test_subtask_start_index_picks_a_start_state_and_checks_it() -> None:
+    env = SubtaskEnv(macro_step=MacroStep("release", "left"), inputs="state", max_steps=5)
+    with pytest.raises(ValueError, match="needs start_states"):
+        env.reset(seed=0, options={"start_index": 0})
+    states = []
+    for seed in (0, 1):
+        env.reset(seed=seed)
+        states.append(env.world.get_state())
+    env.set_start_states(states)
+    for index in (1, 0, 1):
+        env.reset(seed=7, options={"start_index": index})
+        assert env.world.get_state().backend.equals(states[index].backend)
+    for bad in (2, -1, 0.5, True):
+        with pytest.raises(ValueError, match=r"start_index'\] must be an integer in \[0, 2\)"):
+            env.reset(seed=0, options={"start_index": bad})
+
+
 def test_subtask_truncates_at_cap() -> None:
     env = SubtaskEnv(inputs="state", max_steps=3)
     env.reset(seed=0)
