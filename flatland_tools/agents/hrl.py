@@ -39,7 +39,8 @@ from flatland_tools.agents.config import PROFILES, HRLConfig, profile_config
 from flatland_tools.agents.curiosity import NoveltyBonus
 from flatland_tools.agents.ddqn import DDQNAgent
 from flatland_tools.agents.masks import holds_in_all, macro_step_mask
-from flatland_tools.agents.planning import Node, best_history, most_reliable_path
+from flatland_tools.agents.plan_following import PlanFollowing
+from flatland_tools.agents.planning import Node
 from flatland_tools.agents.ppo import PPOConfig, make_vec_env, train_ppo
 from flatland_tools.agents.workers import (
     StateKeyPolicy,
@@ -69,7 +70,7 @@ __all__ = [  # the loop, and (re-exported) what a run is made of
 # -- the loop -----------------------------------------------------------------------------------
 
 
-class HRLTrainer:
+class HRLTrainer(PlanFollowing):
     """State of a hierarchical run: manager, workers, novelty, start-state pools, discovered edges."""
 
     def __init__(self, config: HRLConfig) -> None:
@@ -287,15 +288,6 @@ class HRLTrainer:
                 break
         return runs
 
-    @property
-    def goal_history(self) -> tuple[str, ...] | None:
-        """The macro-steps (labels) of the way home that worked best (`best_history` of
-        `goal_paths`), plus the drag; None before any goal. A history can hold loops (a grasp and
-        its release) picked up on the way to a restart node."""
-        best = best_history(self.goal_paths)
-        drag = next(m for m in self.macro_steps if m.kind == GOAL)
-        return None if best is None else (*best, drag.label)
-
     def _untried_goal(self, node: Node) -> int | None:
         """With `try_goal_at_new_nodes`: the target-to-goal macro-step's index if it is allowed at
         `node` and was never tried there (no edge recorded), else None."""
@@ -342,80 +334,6 @@ class HRLTrainer:
             return holds_in_all(world, macro, pool)
         finally:
             world.close()
-
-    def planned_sequence(self) -> list[MacroStep] | None:
-        """The sequence to follow from the root to the goal, or None if no goal was reached.
-
-        With `replay_goal_history`: `goal_history`, the sequence of macro-steps after which the
-        drag worked most often from a fresh layout. Otherwise the most reliable path through the transitions
-        the workers achieved (`reached`; cost ``-log(success rate)`` per macro-step). Abstract
-        states are not Markov: two paths into one node can leave the tools in places that suit
-        the next macro-step differently (seed 3 found its goal through one path, the shortest
-        plan came in through another, and from there neither the drag worker nor the scripted
-        oracle could drag: 0 of 10), so replaying what worked keeps the plan's start states
-        the ones its workers succeeded from."""
-        if self.config.replay_goal_history and self.goal_history:
-            by_label = {m.label: m for m in self.macro_steps}
-            return [by_label[label] for label in self.goal_history]
-        path = most_reliable_path(self.reached, self.root)
-        return None if path is None else [self.macro_steps[a] for a in path]
-
-    def sequence(self) -> list[MacroStep]:
-        """The sequence to run: the planned one if a goal was reached, else the manager's greedy one."""
-        return self.planned_sequence() or self.greedy_sequence()
-
-    def polish(self, rounds: int, callback: Callable[[dict[str, Any]], None] | None = None) -> None:
-        """Follow the planned sequence from the root `rounds` times with forced decisions: every
-        worker along it practises there (at least one training chunk; with `polish_practice` off,
-        only those that fail there), and the end states of the plan's own path join each node's
-        start states. With `polish_chained`, each macro-step is run from the end states the one
-        before reached in this round (fresh layouts at the root), each in turn, not from its node's
-        pool, and a worker that fails there trains from `plan_pools`: the latest `pool_size` such
-        chained states at its place in the plan, gathered over rounds from fresh layouts, so their
-        variety does not drift away along the chain as pools fed from pools do."""
-        for _ in range(rounds):
-            plan = self.planned_sequence()
-            if plan is None:
-                return
-            self.node, self.depth = self.root, 0
-            chain: list[WorldState] | None = None  # with polish_chained: this round's own end states
-            for index, macro in enumerate(plan):
-                train_from = None
-                if chain is not None:
-                    kept = self.plan_pools.setdefault(tuple(m.label for m in plan[:index]), [])
-                    kept.extend(s.copy() for s in chain)
-                    del kept[: -self.config.pool_size]
-                    train_from = list(kept)
-                # the plan may be longer than a manager episode (a replayed history spans restarts)
-                metrics = self.step(
-                    action=self.macro_steps.index(macro),
-                    practice=self.config.polish_practice,
-                    max_depth=len(plan),
-                    starts=chain,
-                    train_from=train_from,
-                )
-                chain = list(self.last_ends) if self.config.polish_chained else None
-                if callback is not None:
-                    callback(metrics)
-                if metrics["worker_success"] < self.config.success_threshold or metrics["goal"]:
-                    break
-            self.node, self.depth = self.root, 0
-
-    def greedy_sequence(self) -> list[MacroStep]:
-        """The manager's greedy plan from the root, following the transitions it has seen."""
-        node, plan, seen = self.root, [], set()
-        for _ in range(self.config.max_depth):
-            q = self.manager.q_values(np.asarray(node, np.float32))
-            action = int(q.masked_fill(~torch.as_tensor(self.allowed(node)), float("-inf")).argmax())
-            plan.append(self.macro_steps[action])
-            edge = self.edges.get((node, action))
-            if edge is None or edge[0] == node or (node, action) in seen:
-                break
-            seen.add((node, action))
-            node = edge[0]
-            if node[-1]:
-                break
-        return plan
 
     def train(self, until: int, callback: Callable[[dict[str, Any]], None] | None = None) -> None:
         """Run manager decisions until `until` iterations in total."""
