@@ -6,16 +6,21 @@ state-input run directory (prints its figures; nothing is written):
 * ``--train NODE``: PPO on the drag from NODE's start states, ``--chunks`` x ``--chunk-steps``
   steps, greedy success over 20 runs after each chunk, for the run's own drag worker (continued)
   or, with ``--fresh``, a new one; ``--ppo KEY=VALUE`` overrides the run's PPO settings (to compare
-  settings on the same start states), ``--seed`` the PPO seed.
+  settings on the same start states), ``--seed`` the PPO seed;
+* ``--plan``: for each place in the run's plan that chained polish reached (``plan_pools``), the
+  run's own worker greedily from every chained start state gathered there, and for the drag also
+  the scripted oracle: whether the plan's weak link is the worker or where the plan leaves the tools.
 
     .venv/bin/python benchmarks/drag_diagnostic.py runs/quick-state-s2-shared --oracle
     .venv/bin/python benchmarks/drag_diagnostic.py runs/quick-state-s2-shared --train 00000100000000100 --fresh
+    .venv/bin/python benchmarks/drag_diagnostic.py runs/quick-state-s3-plan --plan
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import json
 import os
 import time
@@ -92,10 +97,39 @@ def train_at(
         )
 
 
+def plan_links(trainer: HRLTrainer) -> None:
+    """Greedy success of each plan step's worker (and, at the drag, the oracle's) from the chained
+    start states `polish_chained` gathered at that place in the plan."""
+    plan = trainer.planned_sequence()
+    if plan is None or not trainer.plan_pools:
+        raise SystemExit("error: the run has no plan, or no chained start states (polish it with polish_chained)")
+    labels = tuple(m.label for m in plan)
+    world = World(resolve_scene(trainer.config.scene), trainer.config.backend)
+    for index, macro in enumerate(plan):
+        pool = trainer.plan_pools.get(labels[:index])
+        if not pool:
+            continue
+        world.set_state(pool[0])
+        worker = trainer.workers.get(trainer.worker_key(macro, world.abstract_state()))
+        cfg = dataclasses.replace(trainer.config, k_start_states=len(pool))
+        wins = sum(r[0] for r in run_worker(cfg, worker, macro, pool, seed=0, in_turn=True))
+        line = f"{index:2d} {macro.label:28s} worker {wins}/{len(pool)}"
+        if macro.kind == GOAL:
+            oracle = Oracle(world)
+            done = 0
+            for state in pool:
+                world.set_state(state)
+                done += run_macro_step(world, macro, trainer.config.worker_max_steps, oracle)[0]
+            line += f"; oracle {done}/{len(pool)}"
+        print(line, flush=True)
+    world.close()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("run_dir", type=Path)
     parser.add_argument("--oracle", action="store_true")
+    parser.add_argument("--plan", action="store_true")
     parser.add_argument("--train", metavar="NODE", default=None, help="node bits, as in metrics.csv")
     parser.add_argument("--chunks", type=int, default=6)
     parser.add_argument("--fresh", action="store_true")
@@ -109,6 +143,8 @@ def main() -> None:
         raise SystemExit("error: pass a run trained with --inputs state")
     if args.oracle:
         oracle_per_node(trainer)
+    if args.plan:
+        plan_links(trainer)
     if args.train:
         train_at(trainer, args.train, args.chunks, args.fresh, args.chunk_steps, parse_overrides(args.ppo), args.seed)
 
