@@ -2,7 +2,7 @@
 
 ``kinematics`` (arm models and IK) -> ``stages`` (snapshots, goals, stages, rakes) -> ``controller``
 (`Oracle`: staged plans per macro-step, with the mixins ``geometry`` (assemblies, clearance,
-routes) and ``drag`` (parking, hooks, pulls)) ->
+routes), ``join`` (bringing two tool magnets together) and ``drag`` (parking, hooks, pulls)) ->
 ``plans`` (`run_macro_step`, the T plan, single-stick baselines, `OracleWorker`).
 """
 
