@@ -6,7 +6,8 @@ state-input run directory (prints its figures; nothing is written):
 * ``--train NODE``: PPO on the drag from NODE's start states, ``--chunks`` x ``--chunk-steps``
   steps, greedy success over 20 runs after each chunk, for the run's own drag worker (continued)
   or, with ``--fresh``, a new one; ``--ppo KEY=VALUE`` overrides the run's PPO settings (to compare
-  settings on the same start states), ``--seed`` the PPO seed;
+  settings on the same start states), ``--seed`` the PPO seed, ``--log-std-init`` a fresh worker's
+  initial log std;
 * ``--plan``: for each place in the run's plan that chained polish reached (``plan_pools``), the
   run's own worker greedily from every chained start state gathered there, and for the drag also
   the scripted oracle: whether the plan's weak link is the worker or where the plan leaves the tools.
@@ -135,6 +136,7 @@ def main() -> None:
     parser.add_argument("--fresh", action="store_true")
     parser.add_argument("--chunk-steps", type=int, default=65_536)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--log-std-init", type=float, default=None, help="a fresh worker's initial log std")
     parser.add_argument("--ppo", action="append", default=[], metavar="KEY=VALUE", help="e.g. update_epochs=10")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -145,6 +147,8 @@ def main() -> None:
         oracle_per_node(trainer)
     if args.plan:
         plan_links(trainer)
+    if args.log_std_init is not None:
+        trainer.config.worker_log_std_init = args.log_std_init
     if args.train:
         train_at(trainer, args.train, args.chunks, args.fresh, args.chunk_steps, parse_overrides(args.ppo), args.seed)
 

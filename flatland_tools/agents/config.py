@@ -102,6 +102,11 @@ class HRLConfig:
     restart_from_known: float = 0.5
     """Probability that a manager episode starts at a discovered node (from its saved start states)
     instead of the initial one, picked with weight 1/sqrt(visits) (Go-Explore style)."""
+    worker_log_std_init: float = 0.0
+    """Initial log standard deviation of a new worker's Gaussian policy (0: std 1, as in CleanRL and
+    SB3). Actions are clipped to [-1, 1], so a wide Gaussian acts nearly bang-bang while its mean,
+    which the greedy runs use, may be small: a drag worker reached 0.21 training success and 0.00
+    greedy after 262k steps."""
     frame_stack: int = 4
     eval_episodes: int = 100
     torch_threads: int = 1

@@ -33,9 +33,11 @@ def make_subtask_env(config: HRLConfig, macro: MacroStep, pool: list[WorldState]
 
 def make_worker_net(config: HRLConfig, env: Any) -> torch.nn.Module:
     """The paper's network for pixels (vision or vision+proprio); an MLP for the ``state`` input."""
+    log_std = config.worker_log_std_init
     if config.inputs == "state":
-        return MLPActorCritic(env.observation_space["state"].shape[0], env.action_space.shape[0], hidden=128)
-    return WorkerNet.from_spaces(env.observation_space, env.action_space)
+        obs_dim = env.observation_space["state"].shape[0]
+        return MLPActorCritic(obs_dim, env.action_space.shape[0], hidden=128, log_std_init=log_std)
+    return WorkerNet.from_spaces(env.observation_space, env.action_space, log_std_init=log_std)
 
 
 class StateKeyPolicy(torch.nn.Module):

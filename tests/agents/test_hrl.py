@@ -402,3 +402,12 @@ def test_chained_polish_trains_from_the_states_gathered_at_its_place_in_the_plan
     assert [s.history[0] for s in drag_second_round] == ["round 0"] * k + ["round 1"] * k
     assert [s.history[0] for s in calls[5][0]] == ["round 1"] * k  # run from this round's only
     assert set(trainer.plan_pools) == {tuple(labels[:1]), tuple(labels[:2])}
+
+
+@pytest.mark.parametrize("inputs", ["state", "vision+proprio"])
+def test_new_workers_start_with_the_configured_action_noise(inputs: str) -> None:
+    cfg = profile_config("smoke", inputs=inputs, worker_log_std_init=-1.0)
+    env = make_subtask_env(cfg, "right.hand -> crossbar.1", None)
+    net = make_worker_net(cfg, env)
+    env.close()
+    torch.testing.assert_close(net.log_std.detach(), torch.full((6,), -1.0))
