@@ -217,6 +217,36 @@ def test_resume_rejects_flags_that_contradict_the_checkpoint(
     assert json.loads((run / runs.SUMMARY).read_text())["iterations"] == 2
 
 
+def test_resume_with_config_changes_the_run_settings_but_not_what_it_was_built_on(
+    smoke_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    run = _copy(smoke_run, tmp_path)
+    resume = ["--resume", "--out", str(run), "--iterations", "2", "--no-eval"]
+    for fields, expected in [
+        ({"seed": 99}, "changes seed"),
+        ({"ddqn": {"batch_size": 8}}, "changes ddqn"),
+        ({"polish_chaind": True}, "unknown config field(s) ['polish_chaind']"),
+    ]:
+        bad = tmp_path / "bad.json"
+        bad.write_text(json.dumps(fields))
+        before = _digest(run)
+        _fails(train_main, [*resume, "--config", str(bad)], capsys, f"--config {bad}", expected)
+        assert _digest(run) == before
+    good = tmp_path / "polish.json"
+    good.write_text(json.dumps({"polish_chained": True, "pool_size": 7, "ppo": {"learning_rate": 1e-3}, "seed": 0}))
+    train_main([*resume, "--config", str(good)])
+    config = torch.load(run / runs.CHECKPOINT, weights_only=True)["config"]
+    assert config["polish_chained"] and config["pool_size"] == 7 and config["ppo"]["learning_rate"] == 1e-3
+    assert config["ppo"]["num_envs"] == 4  # the rest of the nested settings stay
+    recorded = json.loads((run / runs.CONFIG).read_text())
+    assert recorded["polish_chained"] and recorded["resumed_with"] == [
+        {
+            "config": str(good),
+            "fields": {"polish_chained": True, "pool_size": 7, "ppo": {"learning_rate": 1e-3}, "seed": 0},
+        }
+    ]
+
+
 def test_init_from_bad_input(smoke_run: Path, flat_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     before = _digest(smoke_run)
     out = tmp_path / "ft"

@@ -27,7 +27,7 @@ from flatland_tools.envs import FrameStackImage, ToolEnv
 FLAT_FORMAT = "flatland_tools.flat/1"
 """The ``format`` key of a flat baseline's checkpoint."""
 
-RUN_ONLY_KEYS = ("baseline", "init_from")
+RUN_ONLY_KEYS = ("baseline", "init_from", "distill_from", "resumed_with")
 """Keys of a run's ``config.json`` that are not `HRLConfig` fields."""
 
 

@@ -56,10 +56,49 @@ def resume_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Path]:
         trainer = load_trainer(state, f"checkpoint {out / runs.CHECKPOINT}")
     except (ValueError, KeyError, TypeError) as exc:
         fail(f"cannot resume: {exc}")
+    apply_resume_config(args, trainer, out, runs)
     trainer.config.torch_threads = args.threads
     if args.iterations is not None:
         trainer.config.iterations = args.iterations
     return trainer, out
+
+
+FIXED_ON_RESUME = ("scene", "inputs", "backend", "seed", "ddqn")
+"""HRLConfig fields a resumed run keeps: its networks, world, seeds and built manager depend on them."""
+
+
+def apply_resume_config(args: argparse.Namespace, trainer: Any, out: Path, runs: Any) -> None:
+    """With --resume --config FILE: merge FILE's fields into the resumed run's config (e.g. polish
+    settings), recorded in its ``config.json`` under ``resumed_with``; exit 2 if FILE changes a
+    `FIXED_ON_RESUME` field or names an unknown one."""
+    from flatland_tools.agents.checkpoint import merge_config, trainer_state_dict
+
+    overrides = config_overrides(args)
+    if not overrides:
+        return
+    current = trainer.config.to_dict()
+    fixed = [
+        k for k in FIXED_ON_RESUME if k in overrides and merge_config(current, {k: overrides[k]}).to_dict() != current
+    ]
+    if fixed:
+        fail(
+            f"--config {args.config} changes {', '.join(fixed)}, which a resumed run keeps (its networks, world, "
+            "seeds and manager depend on them); drop those fields, or start a new run (--init-from to carry it over)"
+        )
+    try:
+        trainer.config = merge_config(current, overrides)
+    except (TypeError, ValueError) as exc:
+        fail(f"--config {args.config}: {exc}")
+    recorded = runs.read_json(out / runs.CONFIG) if (out / runs.CONFIG).is_file() else {}
+    history = [*recorded.get("resumed_with", []), {"config": str(args.config), "fields": overrides}]
+    # the checkpoint and config.json agree from here on, even if the run stops before a decision
+    runs.save_checkpoint(out, trainer_state_dict(trainer))
+    runs.write_json(out / runs.CONFIG, {**trainer.config.to_dict(), **_origin(recorded), "resumed_with": history})
+
+
+def _origin(recorded: dict[str, Any]) -> dict[str, Any]:
+    """The keys of a run's ``config.json`` that say where it came from (not HRLConfig fields)."""
+    return {k: recorded[k] for k in ("init_from", "distill_from") if k in recorded}
 
 
 def init_from_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Path]:

@@ -71,7 +71,12 @@ def train_parser() -> argparse.ArgumentParser:
             "add the states they reach at each node to the teacher's start states there"
         ),
     )
-    p.add_argument("--config", type=Path, default=None, help="JSON file of HRLConfig overrides")
+    p.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="JSON file of HRLConfig overrides (with --resume: merged into the run's)",
+    )
     p.add_argument("--iterations", type=int, default=None, help="manager decisions (overrides the profile)")
     p.add_argument("--checkpoint-every", type=int, default=1, help="manager decisions between checkpoints")
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on 2 shared cores)")
