@@ -106,7 +106,8 @@ class HRLConfig:
     """Initial log standard deviation of a new worker's Gaussian policy (0: std 1, as in CleanRL and
     SB3). Actions are clipped to [-1, 1], so a wide Gaussian acts nearly bang-bang while its mean,
     which the greedy runs use, may be small: a drag worker reached 0.21 training success and 0.00
-    greedy after 262k steps."""
+    greedy after 262k steps. Less noise did not help there: with -0.5, -1.0 or -1.6 the drag never
+    succeeded in 262k steps (one run each), so the default stays 0."""
     frame_stack: int = 4
     eval_episodes: int = 100
     torch_threads: int = 1

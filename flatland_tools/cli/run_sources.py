@@ -72,6 +72,7 @@ def apply_resume_config(args: argparse.Namespace, trainer: Any, out: Path, runs:
     settings), recorded in its ``config.json`` under ``resumed_with``; exit 2 if FILE changes a
     `FIXED_ON_RESUME` field or names an unknown one."""
     from flatland_tools.agents.checkpoint import merge_config, trainer_state_dict
+    from flatland_tools.agents.flat import RUN_ONLY_KEYS
 
     overrides = config_overrides(args)
     if not overrides:
@@ -93,12 +94,8 @@ def apply_resume_config(args: argparse.Namespace, trainer: Any, out: Path, runs:
     history = [*recorded.get("resumed_with", []), {"config": str(args.config), "fields": overrides}]
     # the checkpoint and config.json agree from here on, even if the run stops before a decision
     runs.save_checkpoint(out, trainer_state_dict(trainer))
-    runs.write_json(out / runs.CONFIG, {**trainer.config.to_dict(), **_origin(recorded), "resumed_with": history})
-
-
-def _origin(recorded: dict[str, Any]) -> dict[str, Any]:
-    """The keys of a run's ``config.json`` that say where it came from (not HRLConfig fields)."""
-    return {k: recorded[k] for k in ("init_from", "distill_from") if k in recorded}
+    origin = {k: v for k, v in recorded.items() if k in RUN_ONLY_KEYS}  # where the run came from
+    runs.write_json(out / runs.CONFIG, {**trainer.config.to_dict(), **origin, "resumed_with": history})
 
 
 def init_from_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Path]:
