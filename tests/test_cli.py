@@ -13,7 +13,7 @@ import torch
 
 from flatland_tools import runs
 from flatland_tools.agents.checkpoint import init_trainer_from, load_trainer, merge_config
-from flatland_tools.agents.hrl import make_subtask_env
+from flatland_tools.agents.hrl import make_subtask_env, profile_config
 from flatland_tools.agents.networks import MLPActorCritic
 from flatland_tools.cli import eval_main, play_main, train_main
 from flatland_tools.world import RELEASE
@@ -379,3 +379,15 @@ def test_stop_at_goal_ends_the_decisions_at_the_first_goal(tmp_path: Path, monke
     train_main([*flags, "--out", str(out)])
     assert json.loads((out / runs.SUMMARY).read_text())["iterations"] == 2
     assert len(runs.read_metrics(out)) == 2
+
+
+SHIPPED_CONFIGS = sorted((Path(__file__).parent.parent / "configs").glob("*.json"))
+
+
+@pytest.mark.parametrize("path", SHIPPED_CONFIGS, ids=lambda p: p.name)
+def test_shipped_config_files_name_only_real_fields(path: Path) -> None:
+    base = profile_config("quick", inputs="state").to_dict()
+    layer = json.loads(path.read_text())
+    merged = merge_config(base, layer).to_dict()
+    for key, value in layer.items():
+        assert merged[key] == ({**base[key], **value} if isinstance(value, dict) else value), key

@@ -86,6 +86,7 @@ def trainer_state_dict(trainer: HRLTrainer) -> dict[str, Any]:
         ],
         "goal_paths": [[list(h), wins, n] for h, (wins, n) in trainer.goal_paths.items()],
         "plan_pools": [[list(h), [world_state_to_dict(s) for s in states]] for h, states in trainer.plan_pools.items()],
+        "plan_tallies": [[list(plan), list(rounds)] for plan, rounds in trainer.plan_tallies.items()],
         "rng": trainer.rng.bit_generator.state,
         "torch_rng": torch.get_rng_state(),
     }
@@ -180,6 +181,7 @@ def load_trainer(state: dict[str, Any], source: str = "checkpoint") -> HRLTraine
     trainer.plan_pools = {  # empty for checkpoints from before chained polish kept them
         tuple(h): [world_state_from_dict(s) for s in states] for h, states in state.get("plan_pools", [])
     }
+    trainer.plan_tallies = {tuple(p): [float(x) for x in rounds] for p, rounds in state.get("plan_tallies", [])}
     trainer.rng.bit_generator.state = state["rng"]
     torch.set_rng_state(state["torch_rng"])
     return trainer

@@ -90,6 +90,19 @@ class HRLConfig:
     so a plan can look reliable in polish and fail when run from fresh layouts (seed 3: 0% over
     100 episodes). A first version trained failing workers from this round's at most k states
     alone (drawn with replacement, so fewer layouts still) and did not close the gap."""
+    compare_ways_home: bool = False
+    """With `polish_chained` and `replay_goal_history`: the plan is chosen among all the ways home
+    found so far (every start-state history after which the drag worked, plus the drag) by how
+    often each brought the target home in its latest chained polish rounds from fresh layouts
+    (`HRLTrainer.plan_tallies`), not by the drag's tally from saved start states. Polish tries a way
+    not yet run chained before one that keeps failing (an optimistic (home + 1) / (runs + 2) score);
+    evaluation and distillation follow the best measured one. The first way home found can leave
+    the tool where dragging rarely works from fresh layouts (seeds 3 and 5: the scripted oracle
+    drags 9/40 and 0/40 from their chained drag start states)."""
+    search_decisions: int = 0
+    """During chained polish: after a round that brought the target home from fewer than
+    `success_threshold` of its layouts, this many of the manager's own decisions (exploring as in
+    training), which can find other ways home for `compare_ways_home` to compare. 0 = none."""
     goal_approach_scale: float = 5.0
     """Worker reward per metre the nearest tool magnet gains on the target in the target-to-goal
     macro-step (0 = the paper's reward, which pays only once the target moves)."""

@@ -187,6 +187,7 @@ def distill_trainer(
     student.edges = dict(teacher.edges)
     student.reached = dict(teacher.reached)
     student.goal_paths = {h: list(t) for h, t in teacher.goal_paths.items()}
+    student.plan_tallies = {p: list(t) for p, t in teacher.plan_tallies.items()}
     student.competence = dict(teacher.competence)
     student.iteration, student.env_steps = teacher.iteration, teacher.env_steps
     if students is not None:  # the earlier distillation's labelled steps count too

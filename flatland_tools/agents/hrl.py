@@ -101,6 +101,9 @@ class HRLTrainer(PlanFollowing):
         """With `polish_chained`: plan prefix (macro-step labels) -> the latest end states of
         chained polish runs of that prefix from fresh layouts (keyed by the place in the plan, not
         the node: a plan with a loop visits one node twice with the tools in different places)."""
+        self.plan_tallies: dict[tuple[str, ...], list[float]] = {}
+        """With `polish_chained`: plan (macro-step labels) -> the fraction of fresh layouts each of
+        its chained polish rounds brought home, in order (see `compare_ways_home`)."""
         self.node = self.root
         self.depth = 0
         self.iteration = 0

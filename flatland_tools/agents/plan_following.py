@@ -18,6 +18,10 @@ from flatland_tools.agents.ddqn import DDQNAgent
 from flatland_tools.agents.planning import Node, best_history, most_reliable_path
 from flatland_tools.world import GOAL, MacroStep, WorldState
 
+WAYS_HOME_WINDOW = 6
+"""Chained polish rounds per way home that `chained_score` counts: the latest ones, since the
+workers along a plan improve as it is polished."""
+
 
 class PlanFollowing:
     """`planned_sequence`, `greedy_sequence`, `sequence`, `goal_history` and `polish` of a trainer."""
@@ -33,9 +37,11 @@ class PlanFollowing:
     reached: dict[tuple[Node, int], tuple[Node, float]]
     goal_paths: dict[tuple[str, ...], list[int]]
     plan_pools: dict[tuple[str, ...], list[WorldState]]
+    plan_tallies: dict[tuple[str, ...], list[float]]
     last_ends: list[WorldState]
     step: Callable[..., dict[str, Any]]
     allowed: Callable[[Node], np.ndarray]
+    _episode_start: Callable[[], Node]
 
     @property
     def goal_history(self) -> tuple[str, ...] | None:
@@ -46,19 +52,44 @@ class PlanFollowing:
         drag = next(m for m in self.macro_steps if m.kind == GOAL)
         return None if best is None else (*best, drag.label)
 
-    def planned_sequence(self) -> list[MacroStep] | None:
+    def ways_home(self) -> list[tuple[str, ...]]:
+        """The plans (macro-step labels, ending with the drag) of every way home found so far: each
+        start-state history after which the drag worked at least once, and each plan already run
+        chained (`plan_tallies`), in the order found."""
+        drag = next(m for m in self.macro_steps if m.kind == GOAL)
+        found = [(*h, drag.label) for h, (wins, _) in self.goal_paths.items() if wins > 0]
+        return list(dict.fromkeys([*found, *self.plan_tallies]))
+
+    def chained_score(self, plan: tuple[str, ...], optimistic: bool) -> float:
+        """How often `plan` brought the target home over its latest `WAYS_HOME_WINDOW` chained
+        polish rounds (the mean of their fractions); `optimistic`: smoothed as
+        ``(home + 1) / (runs + 2)`` over the rounds' k runs each, so that an untried plan scores 1/2."""
+        rounds = self.plan_tallies.get(plan, [])[-WAYS_HOME_WINDOW:]
+        if optimistic:
+            k = self.config.k_start_states
+            return (sum(rounds) * k + 1) / (len(rounds) * k + 2)
+        return float(np.mean(rounds)) if rounds else -1.0
+
+    def planned_sequence(self, explore: bool = False) -> list[MacroStep] | None:
         """The sequence to follow from the root to the goal, or None if no goal was reached.
 
         With `replay_goal_history`: `goal_history`, the sequence of macro-steps after which the
-        drag worked most often from a fresh layout. Otherwise the most reliable path through the transitions
+        drag worked most often from a fresh layout; with `compare_ways_home` as well, the way home
+        (`ways_home`) that brought the target home most often in its latest chained polish rounds
+        (`explore`, as polish asks: the best optimistic `chained_score`, so untried ways get
+        their turn). Otherwise the most reliable path through the transitions
         the workers achieved (`reached`; cost ``-log(success rate)`` per macro-step). Abstract
         states are not Markov: two paths into one node can leave the tools in places that suit
         the next macro-step differently (seed 3 found its goal through one path, the shortest
         plan came in through another, and from there neither the drag worker nor the scripted
         oracle could drag: 0 of 10), so replaying what worked keeps the plan's start states
         the ones its workers succeeded from."""
+        by_label = {m.label: m for m in self.macro_steps}
+        if self.config.replay_goal_history and self.config.compare_ways_home and self.plan_tallies:
+            # ties go to the way found first (`max` keeps the first maximum)
+            best = max(self.ways_home(), key=lambda plan: self.chained_score(plan, optimistic=explore))
+            return [by_label[label] for label in best]
         if self.config.replay_goal_history and self.goal_history:
-            by_label = {m.label: m for m in self.macro_steps}
             return [by_label[label] for label in self.goal_history]
         path = most_reliable_path(self.reached, self.root)
         return None if path is None else [self.macro_steps[a] for a in path]
@@ -75,34 +106,55 @@ class PlanFollowing:
         before reached in this round (fresh layouts at the root), each in turn, not from its node's
         pool, and a worker that fails there trains from `plan_pools`: the latest `pool_size` such
         chained states at its place in the plan, gathered over rounds from fresh layouts, so their
-        variety does not drift away along the chain as pools fed from pools do."""
+        variety does not drift away along the chain as pools fed from pools do. Each chained
+        round's fraction of layouts brought home is added to `plan_tallies`; after a round below
+        `success_threshold`, `search_decisions` of the manager's own decisions follow."""
+        cfg = self.config
         for _ in range(rounds):
-            plan = self.planned_sequence()
+            plan = self.planned_sequence(explore=True)
             if plan is None:
                 return
+            home = self._follow_once(plan, callback)
+            if cfg.polish_chained:
+                self.plan_tallies.setdefault(tuple(m.label for m in plan), []).append(home)
+                if home < cfg.success_threshold and cfg.search_decisions > 0:
+                    self.node, self.depth = self._episode_start(), 0
+                    for _ in range(cfg.search_decisions):
+                        metrics = self.step()
+                        if callback is not None:
+                            callback(metrics)
             self.node, self.depth = self.root, 0
-            chain: list[WorldState] | None = None  # with polish_chained: this round's own end states
-            for index, macro in enumerate(plan):
-                train_from = None
-                if chain is not None:
-                    kept = self.plan_pools.setdefault(tuple(m.label for m in plan[:index]), [])
-                    kept.extend(s.copy() for s in chain)
-                    del kept[: -self.config.pool_size]
-                    train_from = list(kept)
-                # the plan may be longer than a manager episode (a replayed history spans restarts)
-                metrics = self.step(
-                    action=self.macro_steps.index(macro),
-                    practice=self.config.polish_practice,
-                    max_depth=len(plan),
-                    starts=chain,
-                    train_from=train_from,
-                )
-                chain = list(self.last_ends) if self.config.polish_chained else None
-                if callback is not None:
-                    callback(metrics)
-                if metrics["worker_success"] < self.config.success_threshold or metrics["goal"]:
-                    break
-            self.node, self.depth = self.root, 0
+
+    def _follow_once(self, plan: list[MacroStep], callback: Callable[[dict[str, Any]], None] | None) -> float:
+        """One polish round along `plan` from the root (see `polish`); returns the fraction of its
+        layouts brought home, the product of the step success rates (0 if the plan broke off)."""
+        self.node, self.depth = self.root, 0
+        chain: list[WorldState] | None = None  # with polish_chained: this round's own end states
+        home = 1.0
+        for index, macro in enumerate(plan):
+            train_from = None
+            if chain is not None:
+                kept = self.plan_pools.setdefault(tuple(m.label for m in plan[:index]), [])
+                kept.extend(s.copy() for s in chain)
+                del kept[: -self.config.pool_size]
+                train_from = list(kept)
+            # the plan may be longer than a manager episode (a replayed history spans restarts)
+            metrics = self.step(
+                action=self.macro_steps.index(macro),
+                practice=self.config.polish_practice,
+                max_depth=len(plan),
+                starts=chain,
+                train_from=train_from,
+            )
+            chain = list(self.last_ends) if self.config.polish_chained else None
+            if callback is not None:
+                callback(metrics)
+            home *= metrics["worker_success"]
+            if metrics["goal"]:
+                return home
+            if metrics["worker_success"] < self.config.success_threshold:
+                break
+        return 0.0
 
     def greedy_sequence(self) -> list[MacroStep]:
         """The manager's greedy plan from the root, following the transitions it has seen."""

@@ -93,6 +93,9 @@ def run_training(trainer: Any, config: Any, out: Path, args: Any, runs: Any) -> 
             "sequence": sequence,
             "manager_greedy": [m.label for m in trainer.greedy_sequence()],
             "planned": [m.label for m in planned] if planned else None,
+            "ways_home": [  # with chained polish: the fraction of layouts each round brought home
+                {"plan": list(plan), "chained_home": rounds} for plan, rounds in trainer.plan_tallies.items()
+            ],
         },
     )
     runs.write_json(

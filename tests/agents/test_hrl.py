@@ -53,6 +53,7 @@ def test_trainer_checkpoint_round_trip(tmp_path: Path) -> None:
     trainer.train(3)
     chained = run_worker(cfg, None, trainer.macro_steps[0], None, seed=0)[0][2]
     trainer.plan_pools = {(trainer.macro_steps[0].label,): [chained]}
+    trainer.plan_tallies = {(trainer.macro_steps[0].label, "target -> goal"): [0.0, 0.4]}
     runs.save_checkpoint(tmp_path, trainer_state_dict(trainer))
     restored = load_trainer(runs.load_checkpoint(tmp_path))
     assert restored.iteration == 3 and restored.env_steps == trainer.env_steps
@@ -64,6 +65,7 @@ def test_trainer_checkpoint_round_trip(tmp_path: Path) -> None:
     assert {h: [s.history for s in p] for h, p in restored.plan_pools.items()} == {
         h: [s.history for s in p] for h, p in trainer.plan_pools.items()
     }
+    assert restored.plan_tallies == trainer.plan_tallies
     obs = np.asarray(trainer.root, np.float32)
     torch.testing.assert_close(restored.manager.q_values(obs), trainer.manager.q_values(obs))
     # the two continue identically
@@ -402,6 +404,58 @@ def test_chained_polish_trains_from_the_states_gathered_at_its_place_in_the_plan
     assert [s.history[0] for s in drag_second_round] == ["round 0"] * k + ["round 1"] * k
     assert [s.history[0] for s in calls[5][0]] == ["round 1"] * k  # run from this round's only
     assert set(trainer.plan_pools) == {tuple(labels[:1]), tuple(labels[:2])}
+
+
+def test_comparing_ways_home_tries_an_untried_way_first_and_follows_the_best_measured_one() -> None:
+    cfg = profile_config("smoke", inputs="state", replay_goal_history=True, polish_chained=True, compare_ways_home=True)
+    trainer = HRLTrainer(cfg)
+    pairs = [m.label for m in trainer.macro_steps if m.kind == "pair"]
+    drag = next(m.label for m in trainer.macro_steps if m.kind == "goal")
+    first, second = (pairs[0],), (pairs[1], pairs[2])
+    trainer.goal_paths = {first: [5, 6], second: [1, 9], (pairs[3],): [0, 4]}
+    labels = lambda plan: tuple(m.label for m in plan)  # noqa: E731
+    assert labels(trainer.planned_sequence()) == (*first, drag)  # nothing chained yet: the drag's tally
+    assert trainer.ways_home() == [(*first, drag), (*second, drag)]  # never-won histories are no way home
+    trainer.plan_tallies = {(*first, drag): [0.0, 0.0, 0.0]}
+    assert labels(trainer.planned_sequence(explore=True)) == (*second, drag)  # untried: 1/2 > 1/11
+    assert labels(trainer.planned_sequence()) == (*first, drag)  # evaluation: only measured ways count
+    trainer.plan_tallies[(*second, drag)] = [0.4]
+    assert labels(trainer.planned_sequence()) == (*second, drag)
+    # only the latest rounds count: a way that began badly and now works wins
+    trainer.plan_tallies[(*first, drag)] = [0.0] * 10 + [1.0] * 6
+    assert labels(trainer.planned_sequence()) == (*first, drag)
+
+
+def test_chained_polish_tallies_each_round_and_searches_after_a_failing_one(monkeypatch: pytest.MonkeyPatch) -> None:
+    cfg = profile_config("smoke", inputs="state", replay_goal_history=True, polish_chained=True, search_decisions=2)
+    trainer = HRLTrainer(cfg)
+    root, k = trainer.root, cfg.k_start_states
+    plan = [m for m in trainer.macro_steps if m.kind == "pair"][:2]
+    plan.append(next(m for m in trainer.macro_steps if m.kind == "goal"))
+    trainer.goal_paths = {tuple(m.label for m in plan[:-1]): [1, 1]}
+    nodes = [root, (1 - root[0], *root[1:]), (1 - root[0], 1 - root[1], *root[2:])]
+    nodes.append((*nodes[2][:-1], 1))
+    fresh = run_worker(cfg, None, plan[0], None, seed=0)[0][2]
+    drag_wins = iter([[False] * k, [True] * (k - 1) + [False]])  # round 1 fails at the drag, round 2 not
+
+    def scripted(worker: Worker, pool: list | None, train_from: list | None, in_turn: bool) -> list[tuple]:
+        searching = not in_turn and (worker.macro != plan[0] or trainer.node != root)  # polish runs in turn
+        if searching:
+            return [(False, 10, fresh, trainer.node, 0.0)] * k
+        i = plan.index(worker.macro)
+        wins = next(drag_wins) if i == 2 else [True] * k
+        return [(won, 10, fresh, nodes[i + 1] if won else nodes[i], 1.0) for won in wins]
+
+    monkeypatch.setattr(trainer, "_train_and_run", scripted)
+    monkeypatch.setattr(trainer, "_already_done", lambda macro, pool: False)
+    monkeypatch.setattr(trainer, "_episode_start", lambda: nodes[1])  # the search starts where training would
+    decisions: list[dict] = []
+    trainer.polish(2, decisions.append)
+    steps = [d["macro_step"] for d in decisions]
+    assert steps[:3] == [m.label for m in plan] and steps[5:] == [m.label for m in plan]
+    assert decisions[3]["node"] == "".join(map(str, nodes[1]))  # the search starts where training would
+    assert trainer.plan_tallies == {tuple(m.label for m in plan): [0.0, pytest.approx((k - 1) / k)]}
+    assert len(decisions) == 3 + 2 + 3  # no search after the round that brought 2 of 3 layouts home
 
 
 @pytest.mark.parametrize("inputs", ["state", "vision+proprio"])
