@@ -103,6 +103,11 @@ class HRLConfig:
     """During chained polish: after a round that brought the target home from fewer than
     `success_threshold` of its layouts, this many of the manager's own decisions (exploring as in
     training), which can find other ways home for `compare_ways_home` to compare. 0 = none."""
+    overlap_worker_rollouts: bool = False
+    """Train workers with `OverlappedPPO` (a collector process steps the envs while this one
+    updates the network: two cores) instead of the synchronous `train_ppo`. Each training chunk
+    starts a process, so this pays off for pixel workers, whose chunks take tens of seconds, and
+    not for state ones (``benchmarks/worker_chunks.py`` measures both)."""
     goal_approach_scale: float = 5.0
     """Worker reward per metre the nearest tool magnet gains on the target in the target-to-goal
     macro-step (0 = the paper's reward, which pays only once the target moves)."""

@@ -28,6 +28,7 @@ there, not trained.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from typing import Any
@@ -39,6 +40,7 @@ from flatland_tools.agents.config import PROFILES, HRLConfig, profile_config
 from flatland_tools.agents.curiosity import NoveltyBonus
 from flatland_tools.agents.ddqn import DDQNAgent
 from flatland_tools.agents.masks import holds_in_all, macro_step_mask
+from flatland_tools.agents.overlapped_ppo import OverlappedPPO
 from flatland_tools.agents.plan_following import PlanFollowing
 from flatland_tools.agents.planning import Node
 from flatland_tools.agents.ppo import PPOConfig, make_vec_env, train_ppo
@@ -135,10 +137,15 @@ class HRLTrainer(PlanFollowing):
 
     def train_worker(self, worker: Worker, pool: list[WorldState] | None) -> dict[str, Any]:
         cfg = self.config
-        envs = make_vec_env(lambda: make_subtask_env(cfg, worker.macro, pool), cfg.ppo.num_envs)
         ppo_cfg = PPOConfig(**{**cfg.ppo.to_dict(), "seed": int(self.rng.integers(2**31))})
-        stats = train_ppo(envs, worker.policy(), ppo_cfg, cfg.worker_steps, optimizer=worker.optimizer)
-        envs.close()
+        if cfg.overlap_worker_rollouts:
+            env_fn = functools.partial(make_subtask_env, cfg, worker.macro, pool)
+            with OverlappedPPO(env_fn, worker.policy(), ppo_cfg, optimizer=worker.optimizer) as ppo:
+                stats = ppo.learn(cfg.worker_steps)
+        else:
+            envs = make_vec_env(lambda: make_subtask_env(cfg, worker.macro, pool), cfg.ppo.num_envs)
+            stats = train_ppo(envs, worker.policy(), ppo_cfg, cfg.worker_steps, optimizer=worker.optimizer)
+            envs.close()
         worker.steps += stats["global_step"]
         self.env_steps += stats["global_step"]
         returns, success = stats["episode_returns"], stats["episode_success"]

@@ -88,12 +88,19 @@ class OverlappedPPO:
             ``functools.partial`` of one, not a lambda or a local function.
         net: actor-critic trained in place (``get_value``, ``get_action_and_value``); CPU only.
         config: :class:`PPOConfig`; ``num_envs`` envs of ``num_steps`` steps per rollout.
+        optimizer: continue with an existing optimizer over ``net``'s parameters (else a new Adam).
 
     The collector starts (and builds its envs) in ``__init__``; :meth:`learn` may be called more
     than once and the envs go on where they were; :meth:`close` (or ``with``) stops the process.
     """
 
-    def __init__(self, env_fn: Callable[[], gym.Env], net: nn.Module, config: PPOConfig | None = None) -> None:
+    def __init__(
+        self,
+        env_fn: Callable[[], gym.Env],
+        net: nn.Module,
+        config: PPOConfig | None = None,
+        optimizer: torch.optim.Optimizer | None = None,
+    ) -> None:
         self.config = cfg = config or PPOConfig()
         try:
             pickle.dumps(env_fn)
@@ -115,7 +122,7 @@ class OverlappedPPO:
             for _ in range(2)
         ]
         self._weights = [{k: v.detach().clone().share_memory_() for k, v in net.state_dict().items()} for _ in range(2)]
-        self.optimizer = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate, eps=cfg.adam_eps)
+        self.optimizer = optimizer or torch.optim.Adam(net.parameters(), lr=cfg.learning_rate, eps=cfg.adam_eps)
         self._generator = seeded_generator(None if cfg.seed is None else cfg.seed + 1)
         context = mp.get_context("spawn")
         self._commands, self._results = context.Queue(), context.Queue()

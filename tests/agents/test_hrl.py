@@ -465,3 +465,25 @@ def test_new_workers_start_with_the_configured_action_noise(inputs: str) -> None
     net = make_worker_net(cfg, env)
     env.close()
     torch.testing.assert_close(net.log_std.detach(), torch.full((6,), -1.0))
+
+
+def test_overlapped_worker_training_trains_the_worker_and_continues_its_optimizer() -> None:
+    trainer = HRLTrainer(profile_config("smoke", inputs="state", overlap_worker_rollouts=True))
+    macro = next(m for m in trainer.macro_steps if m.kind == "pair")
+    worker = trainer.worker(macro, trainer.root)
+    before = [p.detach().clone() for p in worker.net.parameters()]
+    for _ in range(2):
+        stats = trainer.train_worker(worker, None)
+    steps = trainer.config.worker_steps
+    assert stats["global_step"] == steps and worker.steps == 2 * steps == trainer.env_steps
+    assert len(worker.rewards) == 2
+    assert any(not torch.equal(a, b) for a, b in zip(before, worker.net.parameters(), strict=True))
+    ppo = trainer.config.ppo
+    updates_per_chunk = (
+        steps
+        // (ppo.num_envs * ppo.num_steps)
+        * ppo.update_epochs
+        * (ppo.num_envs * ppo.num_steps // ppo.minibatch_size)
+    )
+    adam_steps = {float(s["step"]) for s in worker.optimizer.state.values()}
+    assert adam_steps == {2.0 * updates_per_chunk}  # the worker's own optimizer, continued
