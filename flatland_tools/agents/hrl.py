@@ -138,12 +138,12 @@ class HRLTrainer(PlanFollowing):
     def train_worker(self, worker: Worker, pool: list[WorldState] | None) -> dict[str, Any]:
         cfg = self.config
         ppo_cfg = PPOConfig(**{**cfg.ppo.to_dict(), "seed": int(self.rng.integers(2**31))})
+        env_fn = functools.partial(make_subtask_env, cfg, worker.macro, pool)  # picklable, for OverlappedPPO
         if cfg.overlap_worker_rollouts:
-            env_fn = functools.partial(make_subtask_env, cfg, worker.macro, pool)
             with OverlappedPPO(env_fn, worker.policy(), ppo_cfg, optimizer=worker.optimizer) as ppo:
                 stats = ppo.learn(cfg.worker_steps)
         else:
-            envs = make_vec_env(lambda: make_subtask_env(cfg, worker.macro, pool), cfg.ppo.num_envs)
+            envs = make_vec_env(env_fn, cfg.ppo.num_envs)
             stats = train_ppo(envs, worker.policy(), ppo_cfg, cfg.worker_steps, optimizer=worker.optimizer)
             envs.close()
         worker.steps += stats["global_step"]

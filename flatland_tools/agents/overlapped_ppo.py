@@ -122,7 +122,9 @@ class OverlappedPPO:
             for _ in range(2)
         ]
         self._weights = [{k: v.detach().clone().share_memory_() for k, v in net.state_dict().items()} for _ in range(2)]
-        self.optimizer = optimizer or torch.optim.Adam(net.parameters(), lr=cfg.learning_rate, eps=cfg.adam_eps)
+        if optimizer is None:
+            optimizer = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate, eps=cfg.adam_eps)
+        self.optimizer = optimizer
         self._generator = seeded_generator(None if cfg.seed is None else cfg.seed + 1)
         context = mp.get_context("spawn")
         self._commands, self._results = context.Queue(), context.Queue()
