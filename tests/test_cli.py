@@ -361,6 +361,10 @@ def test_distill_from_needs_a_state_teacher(tmp_path: Path, capsys: pytest.Captu
         train_main(["--distill-from", str(tmp_path), "--inputs", "state", "--out", str(tmp_path / "x")])
     assert "pixel workers" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+    for flag, value in (("--distill-final-epochs", "-1"), ("--distill-buffer", "0")):
+        argv = ["--distill-from", str(tmp_path), "--inputs", "vision", flag, value, "--out", str(tmp_path / "x")]
+        _fails(train_main, argv, capsys, flag)
+    assert not (tmp_path / "x").exists()
 
 
 def test_stop_at_goal_ends_the_decisions_at_the_first_goal(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

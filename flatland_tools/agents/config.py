@@ -103,6 +103,12 @@ class HRLConfig:
     """During chained polish: after a round that brought the target home from fewer than
     `success_threshold` of its layouts, this many of the manager's own decisions (exploring as in
     training), which can find other ways home for `compare_ways_home` to compare. 0 = none."""
+    search_keeps_plan_workers: bool = False
+    """During those search decisions, the workers the failing round ran are saved before and put
+    back after, so that training them at other nodes cannot undo what polish taught them along the
+    plan (a worker is shared by every node it runs at; on seed 3 the best way's chained success fell
+    from 0.36-1.0 of its layouts to none in the last rounds of a searching polish). Workers of the
+    other macro-steps keep what the search taught them."""
     overlap_worker_rollouts: bool = False
     """Train workers with `OverlappedPPO` (a collector process steps the envs while this one
     updates the network: two cores) instead of the synchronous `train_ppo`. Each training chunk

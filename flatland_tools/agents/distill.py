@@ -59,6 +59,10 @@ class DistillConfig:
     own_episodes: int = 0
     """With earlier students: episodes of their own sequence from fresh layouts whose states at each
     node join the teacher's start states there (the states the students' next macro-step meets)."""
+    final_epochs: int = 0
+    """Passes over the whole aggregated data set after the last round, with the learning rate
+    falling linearly to 0 over them: the rounds' 2 epochs each leave the student underfit (its
+    loss still falls round after round), and the last rounds' data is the most on-policy."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -108,7 +112,8 @@ def distill_worker(
     """DAgger for one macro-step: `student` (pixels) imitates `teacher` (a state-input policy).
 
     Returns per-round ``success`` (fraction of finished episodes that succeeded, student acting)
-    and ``loss`` (mean imitation loss), plus ``env_steps`` and ``time_s``.
+    and ``loss`` (mean imitation loss), plus ``env_steps`` and ``time_s``; with `final_epochs`,
+    also ``final_loss``, the mean loss of each final pass.
     """
     rng = np.random.default_rng(dcfg.seed)
     generator = torch.Generator().manual_seed(dcfg.seed)
@@ -133,21 +138,34 @@ def distill_worker(
                     finished.append(bool(info["is_success"]))
                     obs[i] = env.reset(seed=int(rng.integers(2**31)))[0]
         history["env_steps"] += (dcfg.steps_per_round // dcfg.num_envs) * dcfg.num_envs
-        losses = []
-        for _ in range(dcfg.epochs):
-            for batch_obs, batch_actions in data.minibatches(dcfg.minibatch_size, generator):
-                mean, _ = student.net(batch_obs)
-                loss = imitation_loss(mean, batch_actions)
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                optimizer.step()
-                losses.append(float(loss.detach()))
+        losses = [_fit_epoch(student.net, data, optimizer, dcfg.minibatch_size, generator) for _ in range(dcfg.epochs)]
         history["success"].append(float(np.mean(finished)) if finished else float("nan"))
         history["loss"].append(float(np.mean(losses)))
     for env in envs:
         env.close()
+    if dcfg.final_epochs > 0:
+        history["final_loss"] = []
+        for epoch in range(dcfg.final_epochs):
+            for group in optimizer.param_groups:
+                group["lr"] = dcfg.learning_rate * (1.0 - epoch / dcfg.final_epochs)
+            history["final_loss"].append(_fit_epoch(student.net, data, optimizer, dcfg.minibatch_size, generator))
     history["time_s"] = time.perf_counter() - start
     return history
+
+
+def _fit_epoch(
+    net: torch.nn.Module, data: _Dataset, optimizer: torch.optim.Optimizer, batch_size: int, generator: torch.Generator
+) -> float:
+    """One pass of imitation-loss minibatches over `data`; returns the pass's mean loss."""
+    losses = []
+    for batch_obs, batch_actions in data.minibatches(batch_size, generator):
+        mean, _ = net(batch_obs)
+        loss = imitation_loss(mean, batch_actions)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        losses.append(float(loss.detach()))
+    return float(np.mean(losses))
 
 
 def _act_batch(policy: torch.nn.Module, observations: list[dict[str, np.ndarray]]) -> np.ndarray:

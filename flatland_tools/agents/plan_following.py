@@ -7,6 +7,7 @@ loop itself.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from typing import Any
 
@@ -16,6 +17,7 @@ import torch
 from flatland_tools.agents.config import HRLConfig
 from flatland_tools.agents.ddqn import DDQNAgent
 from flatland_tools.agents.planning import Node, best_history, most_reliable_path
+from flatland_tools.agents.workers import Worker
 from flatland_tools.world import GOAL, MacroStep, WorldState
 
 WAYS_HOME_WINDOW = 6
@@ -39,6 +41,8 @@ class PlanFollowing:
     plan_pools: dict[tuple[str, ...], list[WorldState]]
     plan_tallies: dict[tuple[str, ...], list[float]]
     last_ends: list[WorldState]
+    workers: dict[str, Worker]
+    worker_key: Callable[[MacroStep, Node | None], str]
     step: Callable[..., dict[str, Any]]
     allowed: Callable[[Node], np.ndarray]
     _episode_start: Callable[[], Node]
@@ -108,30 +112,44 @@ class PlanFollowing:
         chained states at its place in the plan, gathered over rounds from fresh layouts, so their
         variety does not drift away along the chain as pools fed from pools do. Each chained
         round's fraction of layouts brought home is added to `plan_tallies`; after a round below
-        `success_threshold`, `search_decisions` of the manager's own decisions follow."""
+        `success_threshold`, `search_decisions` of the manager's own decisions follow (with
+        `search_keeps_plan_workers`, the round's workers are put back as they were after them)."""
         cfg = self.config
         for _ in range(rounds):
             plan = self.planned_sequence(explore=True)
             if plan is None:
                 return
-            home = self._follow_once(plan, callback)
+            ran: list[str] = []  # the worker keys the round ran
+            home = self._follow_once(plan, callback, ran)
             if cfg.polish_chained:
                 self.plan_tallies.setdefault(tuple(m.label for m in plan), []).append(home)
                 if home < cfg.success_threshold and cfg.search_decisions > 0:
-                    self.node, self.depth = self._episode_start(), 0
-                    for _ in range(cfg.search_decisions):
-                        metrics = self.step()
-                        if callback is not None:
-                            callback(metrics)
+                    kept = ran if cfg.search_keeps_plan_workers else []
+                    self._search(cfg.search_decisions, kept, callback)
             self.node, self.depth = self.root, 0
 
-    def _follow_once(self, plan: list[MacroStep], callback: Callable[[dict[str, Any]], None] | None) -> float:
+    def _search(self, decisions: int, kept: list[str], callback: Callable[[dict[str, Any]], None] | None) -> None:
+        """`decisions` of the manager's own decisions from an episode start; the workers under the
+        keys `kept` are saved before (network, optimizer and record) and put back after."""
+        saved = {key: copy.deepcopy(self.workers[key]) for key in kept if key in self.workers}
+        self.node, self.depth = self._episode_start(), 0
+        for _ in range(decisions):
+            metrics = self.step()
+            if callback is not None:
+                callback(metrics)
+        self.workers.update(saved)
+
+    def _follow_once(
+        self, plan: list[MacroStep], callback: Callable[[dict[str, Any]], None] | None, ran: list[str]
+    ) -> float:
         """One polish round along `plan` from the root (see `polish`); returns the fraction of its
-        layouts brought home, the product of the step success rates (0 if the plan broke off)."""
+        layouts brought home, the product of the step success rates (0 if the plan broke off), and
+        appends the key of each worker it ran to `ran`."""
         self.node, self.depth = self.root, 0
         chain: list[WorldState] | None = None  # with polish_chained: this round's own end states
         home = 1.0
         for index, macro in enumerate(plan):
+            ran.append(self.worker_key(macro, self.node))
             train_from = None
             if chain is not None:
                 kept = self.plan_pools.setdefault(tuple(m.label for m in plan[:index]), [])

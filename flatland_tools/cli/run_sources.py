@@ -156,6 +156,8 @@ def distill_from_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Path]:
         seed=teacher.config.seed,
         processes=args.distill_processes,
         own_episodes=args.distill_own_starts,
+        final_epochs=args.distill_final_epochs,
+        buffer_size=args.distill_buffer,
     )
     start = time.perf_counter()
     try:

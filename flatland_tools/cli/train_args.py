@@ -56,6 +56,26 @@ def train_parser() -> argparse.ArgumentParser:
         "--distill-steps", type=int, default=2048, help="env steps labelled per DAgger round (with --distill-from)"
     )
     p.add_argument(
+        "--distill-buffer",
+        type=int,
+        default=24_000,
+        metavar="SAMPLES",
+        help=(
+            "with --distill-from: labelled samples kept per macro-step, oldest dropped first "
+            "(about 85 KB each for 4 stacked 84x84 frames, so 24,000 take about 2 GB per process)"
+        ),
+    )
+    p.add_argument(
+        "--distill-final-epochs",
+        type=int,
+        default=0,
+        metavar="EPOCHS",
+        help=(
+            "with --distill-from: passes over all labelled data after the last DAgger round, the learning "
+            "rate falling linearly to 0 over them"
+        ),
+    )
+    p.add_argument(
         "--distill-processes",
         type=int,
         default=1,
@@ -120,8 +140,15 @@ def check_flags(args: argparse.Namespace) -> None:
         fail("--distill-from distils into pixel workers: pass --inputs vision+proprio or --inputs vision")
     if args.distill_own_starts and args.init_from is None:
         fail("--distill-own-starts runs an earlier distilled run's workers: pass it with --init-from PIXEL_RUN")
-    if args.distill_rounds < 1 or args.distill_steps < 8 or args.distill_processes < 1 or args.distill_own_starts < 0:
+    if (
+        args.distill_rounds < 1
+        or args.distill_steps < 8
+        or args.distill_processes < 1
+        or args.distill_own_starts < 0
+        or args.distill_final_epochs < 0
+        or args.distill_buffer < 1
+    ):
         fail(
-            "--distill-rounds and --distill-processes must be at least 1, --distill-steps at least 8 "
-            "and --distill-own-starts at least 0"
+            "--distill-rounds, --distill-processes and --distill-buffer must be at least 1, --distill-steps at "
+            "least 8, and --distill-own-starts and --distill-final-epochs at least 0"
         )

@@ -39,6 +39,35 @@ def test_student_loss_falls_while_imitating_a_state_teacher() -> None:
     history = distill_worker(config, macro, None, StateKeyPolicy(teacher_net), student, dcfg)
     assert history["env_steps"] == 3 * 256
     assert history["loss"][-1] < 0.5 * history["loss"][0]
+    assert "final_loss" not in history
+
+
+def test_final_epochs_fit_the_aggregated_data_further_with_a_falling_learning_rate(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    config = profile_config("smoke", inputs="vision+proprio", worker_max_steps=40)
+    macro = MacroStep("pair", "right.hand", "crossbar.0")
+    torch.manual_seed(0)
+    teacher_net = MLPActorCritic(12 + 2 * 8 + 16, 6, hidden=32)
+    with torch.no_grad():
+        teacher_net.actor_mean[-1].weight.normal_(0.0, 0.5)
+    dcfg = DistillConfig(rounds=2, steps_per_round=256, num_envs=2, epochs=2, minibatch_size=64, final_epochs=4)
+    student = HRLTrainer(config).worker(macro)
+    lrs = []
+    real_step = torch.optim.Adam.step
+
+    def recording_step(self: torch.optim.Adam, *args, **kwargs):
+        lrs.append(self.param_groups[0]["lr"])
+        return real_step(self, *args, **kwargs)
+
+    monkeypatch.setattr(torch.optim.Adam, "step", recording_step)
+    history = distill_worker(config, macro, None, StateKeyPolicy(teacher_net), student, dcfg)
+    assert history["env_steps"] == 2 * 256  # the final passes label nothing new
+    assert len(history["final_loss"]) == 4
+    assert history["final_loss"][-1] < history["loss"][-1]
+    per_pass = 512 // 64  # minibatches per pass over the 512 labelled samples
+    final_lrs = lrs[-4 * per_pass :]
+    assert [final_lrs[i * per_pass] for i in range(4)] == pytest.approx([3e-4, 2.25e-4, 1.5e-4, 0.75e-4])
 
 
 def test_distill_needs_a_state_teacher() -> None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 
 import pytest
+import torch
 
 from flatland_tools.agents.hrl import HRLTrainer, Worker, profile_config, run_worker
 
@@ -207,3 +208,48 @@ def test_chained_polish_tallies_each_round_and_searches_after_a_failing_one(monk
     assert decisions[3]["node"] == "".join(map(str, nodes[1]))  # the search starts where training would
     assert trainer.plan_tallies == {tuple(m.label for m in plan): [0.0, pytest.approx((k - 1) / k)]}
     assert len(decisions) == 3 + 2 + 3  # no search after the round that brought 2 of 3 layouts home
+
+
+@pytest.mark.parametrize("keep", [True, False])
+def test_search_can_put_back_the_workers_the_failing_round_ran(monkeypatch: pytest.MonkeyPatch, keep: bool) -> None:
+    cfg = profile_config(
+        "smoke",
+        inputs="state",
+        replay_goal_history=True,
+        polish_chained=True,
+        search_decisions=2,
+        search_keeps_plan_workers=keep,
+    )
+    trainer = HRLTrainer(cfg)
+    k = cfg.k_start_states
+    pairs = [m for m in trainer.macro_steps if m.kind == "pair"]
+    plan_step, other = pairs[0], pairs[1]
+    trainer.goal_paths = {(plan_step.label,): [1, 1]}  # the plan: plan_step, then the drag
+    fresh = run_worker(cfg, None, plan_step, None, seed=0)[0][2]
+    first_seen: dict[str, list[torch.Tensor]] = {}
+
+    def failing_runs(*_args: object, **_kwargs: object) -> list[tuple]:
+        return [(False, 10, fresh, trainer.node, 0.0)] * k
+
+    def train_and_fail(worker: Worker, pool: list | None, train_from: list | None, in_turn: bool) -> list[tuple]:
+        first_seen.setdefault(worker.macro.label, [p.detach().clone() for p in worker.net.parameters()])
+        with torch.no_grad():  # a training chunk, as far as the weights and the record can tell
+            for p in worker.net.parameters():
+                p.add_(1.0)
+        worker.steps += 1
+        return failing_runs()
+
+    monkeypatch.setattr(trainer, "_train_and_run", train_and_fail)
+    monkeypatch.setattr(trainer, "_run", failing_runs)
+    monkeypatch.setattr(trainer, "_already_done", lambda macro, pool: False)
+    monkeypatch.setattr(trainer, "_untried_goal", lambda node: None)
+    searched = iter([trainer.macro_steps.index(plan_step), trainer.macro_steps.index(other)])
+    monkeypatch.setattr(trainer.manager, "act", lambda obs, epsilon=None, mask=None: next(searched))
+    trainer.polish(1)  # the round fails at its first step, then the search trains both workers
+    plan_worker, other_worker = trainer.workers[plan_step.label], trainer.workers[other.label]
+    assert other_worker.steps == 1  # the search's training of another macro-step's worker stays
+    assert plan_worker.steps == (1 if keep else 2)
+    times_trained = 1 if keep else 2
+    for now, before in zip(plan_worker.net.parameters(), first_seen[plan_step.label], strict=True):
+        assert torch.allclose(now, before + times_trained)
+    assert trainer.plan_tallies == {(plan_step.label, "target -> goal"): [0.0]}
