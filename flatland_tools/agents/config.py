@@ -81,6 +81,12 @@ class HRLConfig:
     """During `HRLTrainer.polish`: train every worker along the plan at least one chunk (True), or
     only those that fail there (False: a worker that succeeds at least `skip_training_above` is
     only run). Seed 3's drag worker went from 60-100% to 0% over rounds of practice along its plan."""
+    practice_check_runs: int = 0
+    """With `polish_practice`: before and after a practice chunk of a worker that already exists,
+    run it greedily from (up to) this many of its training start states, the same ones both times;
+    if it succeeds less often after, the chunk is undone (network, optimizer and record put back).
+    0 = no check. Practice raised seeds 4 and 5 from 89% and 88% to 96% and 93%, and lowered
+    seed 6 from 82% to 61% (its drag from 88% to 64%)."""
     polish_chained: bool = False
     """During `HRLTrainer.polish`: run each macro-step of the plan from the end states the previous
     one reached in the same round (fresh layouts at the root), each in turn, as an evaluation does,

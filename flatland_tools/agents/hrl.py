@@ -28,6 +28,7 @@ there, not trained.
 
 from __future__ import annotations
 
+import copy
 import functools
 import math
 from collections.abc import Callable
@@ -209,6 +210,8 @@ class HRLTrainer(PlanFollowing):
         if runs is None:
             if self._already_done(macro, pool):
                 runs = self._run(worker, macro, pool, in_turn)
+            elif practice and worker is not None and cfg.practice_check_runs > 0:
+                runs = self._practise_checked(self.worker_key(macro, self.node), pool, training_pool, in_turn)
             else:
                 runs = self._train_and_run(self.worker(macro, self.node), pool, training_pool, in_turn)
         successes = [r for r in runs if r[0]]
@@ -275,6 +278,29 @@ class HRLTrainer(PlanFollowing):
         runs = run_worker(self.config, worker, macro, pool, seed=int(self.rng.integers(2**31)), in_turn=in_turn)
         self.env_steps += sum(r[1] for r in runs)
         return runs
+
+    def _practise_checked(
+        self, key: str, pool: list[WorldState] | None, train_from: list[WorldState] | None, in_turn: bool
+    ) -> list[tuple]:
+        """`_train_and_run` for the worker `workers[key]`'s practice, undone if it leaves the worker
+        succeeding less often from the same `practice_check_runs` of its training start states
+        (see `HRLConfig.practice_check_runs`)."""
+        worker = self.workers[key]
+        seed = int(self.rng.integers(2**31))
+        before, saved = self._check_rate(worker, train_from, seed), copy.deepcopy(worker)
+        runs = self._train_and_run(worker, pool, train_from, in_turn)
+        if self._check_rate(worker, train_from, seed) < before:
+            self.workers[key] = saved
+            runs = self._run(saved, saved.macro, pool, in_turn)
+        return runs
+
+    def _check_rate(self, worker: Worker, starts: list[WorldState] | None, seed: int) -> float:
+        """Greedy success rate of `worker` from `practice_check_runs` start states of `starts` in
+        turn (fresh layouts if None), with env seeds from `seed`; its env steps count."""
+        n = self.config.practice_check_runs if not starts else min(self.config.practice_check_runs, len(starts))
+        runs = run_worker(self.config, worker, worker.macro, starts, seed=seed, in_turn=True, runs=n)
+        self.env_steps += sum(r[1] for r in runs)
+        return float(np.mean([r[0] for r in runs]))
 
     def _train_and_run(
         self,

@@ -85,10 +85,11 @@ def run_worker(
     pool: list[WorldState] | None,
     seed: int,
     in_turn: bool = False,
+    runs: int | None = None,
 ) -> list[tuple[bool, int, WorldState, Node, float]]:
-    """Run the worker greedily k times (release macro-steps need no worker), each from a start
-    state drawn from `pool` or, `in_turn`, from the pool's states one after another (cycling if
-    there are fewer than k), so that no start state is left out by chance.
+    """Run the worker greedily k times (`runs` times if given; release macro-steps need no
+    worker), each from a start state drawn from `pool` or, `in_turn`, from the pool's states one
+    after another (cycling if there are fewer), so that no start state is left out by chance.
 
     Returns (success, steps, end state, end abstract state, closeness) per run, where closeness is
     1 on success, else the fraction of the macro-step's starting distance the worker closed; the
@@ -96,7 +97,7 @@ def run_worker(
     """
     env = make_subtask_env(config, macro, pool)
     results = []
-    for i in range(config.k_start_states):
+    for i in range(config.k_start_states if runs is None else runs):
         options = {"start_index": i % len(pool)} if in_turn and pool else None
         obs, info = env.reset(seed=seed + i, options=options)
         start_distance = info["distance"]

@@ -253,3 +253,54 @@ def test_search_can_put_back_the_workers_the_failing_round_ran(monkeypatch: pyte
     for now, before in zip(plan_worker.net.parameters(), first_seen[plan_step.label], strict=True):
         assert torch.allclose(now, before + times_trained)
     assert trainer.plan_tallies == {(plan_step.label, "target -> goal"): [0.0]}
+
+
+@pytest.mark.parametrize(("before", "after", "undone"), [(0.75, 0.25, True), (0.25, 0.75, False), (0.5, 0.5, False)])
+def test_a_checked_practice_chunk_that_makes_the_worker_worse_is_undone(
+    monkeypatch: pytest.MonkeyPatch, before: float, after: float, undone: bool
+) -> None:
+    cfg = profile_config("smoke", inputs="state", practice_check_runs=4)
+    trainer = HRLTrainer(cfg)
+    macro = next(m for m in trainer.macro_steps if m.kind == "pair")
+    worker = trainer.worker(macro, trainer.root)
+    worker.steps = 100
+    weights = [p.detach().clone() for p in worker.net.parameters()]
+    fresh = run_worker(cfg, None, macro, None, seed=0)[0][2]
+    k = cfg.k_start_states
+    rates = iter([before, after])
+    checked_seeds: list[int] = []
+
+    def check_rate(w: Worker, starts: list | None, seed: int) -> float:
+        checked_seeds.append(seed)
+        return next(rates)
+
+    def train_and_run(w: Worker, pool: list | None, train_from: list | None, in_turn: bool) -> list[tuple]:
+        with torch.no_grad():
+            for p in w.net.parameters():
+                p.add_(1.0)
+        w.steps += 8192
+        return [(True, 10, fresh, trainer.root, 1.0)] * k
+
+    monkeypatch.setattr(trainer, "_check_rate", check_rate)
+    monkeypatch.setattr(trainer, "_train_and_run", train_and_run)
+    monkeypatch.setattr(trainer, "_run", lambda *a, **kw: [(False, 10, fresh, trainer.root, 0.0)] * k)
+    monkeypatch.setattr(trainer, "_already_done", lambda macro, pool: False)
+    metrics = trainer.step(action=trainer.macro_steps.index(macro), practice=True)
+    now = trainer.workers[macro.label]
+    assert checked_seeds[0] == checked_seeds[1]  # the same start states before and after
+    assert now.steps == (100 if undone else 100 + 8192)
+    for p, w in zip(now.net.parameters(), weights, strict=True):
+        assert torch.allclose(p, w if undone else w + 1.0)
+    assert metrics["worker_success"] == (0.0 if undone else 1.0)  # the runs of the worker kept
+
+
+def test_the_practice_check_runs_the_same_start_states_each_time() -> None:
+    cfg = profile_config("smoke", inputs="state", practice_check_runs=3, worker_max_steps=30)
+    trainer = HRLTrainer(cfg)
+    macro = next(m for m in trainer.macro_steps if m.kind == "pair")
+    worker = trainer.worker(macro, trainer.root)
+    starts = [r[2] for r in run_worker(cfg, None, macro, None, seed=1)]
+    rate = trainer._check_rate(worker, starts, seed=7)
+    assert trainer.env_steps == 3 * 30  # three runs, none of which an untrained worker finishes early
+    assert trainer._check_rate(worker, starts, seed=7) == rate
+    assert len(run_worker(cfg, worker, macro, starts, seed=7, in_turn=True, runs=3)) == 3
