@@ -85,8 +85,9 @@ class HRLConfig:
     """With `polish_practice`: before and after a practice chunk of a worker that already exists,
     run it greedily from (up to) this many of its training start states, the same ones both times;
     if it succeeds less often after, the chunk is undone (network, optimizer and record put back).
-    0 = no check. Practice raised seeds 4 and 5 from 89% and 88% to 96% and 93%, and lowered
-    seed 6 from 82% to 61% (its drag from 88% to 64%)."""
+    0 = no check. Unchecked practice raised seeds 4 and 5 from 89% and 88% to 96% and 93%, and
+    lowered seeds 6, 2 and 7 (82%, 74%, 58% to 61%, 40%, 20%, each through the drag); checked with
+    40 runs, seed 2 still fell to 39%, so this check does not catch that decline."""
     polish_chained: bool = False
     """During `HRLTrainer.polish`: run each macro-step of the plan from the end states the previous
     one reached in the same round (fresh layouts at the root), each in turn, as an evaluation does,
