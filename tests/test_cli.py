@@ -361,6 +361,9 @@ def test_distill_from_needs_a_state_teacher(tmp_path: Path, capsys: pytest.Captu
         train_main(["--distill-from", str(tmp_path), "--inputs", "state", "--out", str(tmp_path / "x")])
     assert "pixel workers" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_distill_flags_out_of_range_fail_naming_the_flag(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     for flag, value in (("--distill-final-epochs", "-1"), ("--distill-buffer", "0")):
         argv = ["--distill-from", str(tmp_path), "--inputs", "vision", flag, value, "--out", str(tmp_path / "x")]
         _fails(train_main, argv, capsys, flag)

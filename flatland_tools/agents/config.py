@@ -115,7 +115,8 @@ class HRLConfig:
     back after, so that training them at other nodes cannot undo what polish taught them along the
     plan (a worker is shared by every node it runs at; on seed 3 the best way's chained success fell
     from 0.36-1.0 of its layouts to none in the last rounds of a searching polish). Workers of the
-    other macro-steps keep what the search taught them."""
+    other macro-steps keep what the search taught them. Seed 7, 20 rounds: 55% with it, 35%
+    without, but the two searches found different ways home (one run each)."""
     overlap_worker_rollouts: bool = False
     """Train workers with `OverlappedPPO` (a collector process steps the envs while this one
     updates the network: two cores) instead of the synchronous `train_ppo`. Each training chunk

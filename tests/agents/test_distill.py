@@ -25,16 +25,22 @@ def test_imitation_loss_by_hand() -> None:
     assert float(imitation_loss(mean, target)) == pytest.approx(1.25)
 
 
+def _varying_teacher() -> MLPActorCritic:
+    """A state teacher for the smoke scene whose actions vary with the state (a fresh actor head is ~0)."""
+    torch.manual_seed(0)
+    n_state = 12 + 2 * 8 + 16  # proprio, 8 salient points, 16 compatible pairs
+    teacher_net = MLPActorCritic(n_state, 6, hidden=32)
+    with torch.no_grad():
+        teacher_net.actor_mean[-1].weight.normal_(0.0, 0.5)
+    return teacher_net
+
+
 def test_student_loss_falls_while_imitating_a_state_teacher() -> None:
     config = profile_config("smoke", inputs="vision+proprio", worker_max_steps=40)
     trainer = HRLTrainer(config)
     macro = MacroStep("pair", "right.hand", "crossbar.0")
     student = trainer.worker(macro)
-    torch.manual_seed(0)
-    n_state = 12 + 2 * 8 + 16  # proprio, 8 salient points, 16 compatible pairs
-    teacher_net = MLPActorCritic(n_state, 6, hidden=32)
-    with torch.no_grad():  # a teacher whose actions vary with the state (a fresh actor head is ~0)
-        teacher_net.actor_mean[-1].weight.normal_(0.0, 0.5)
+    teacher_net = _varying_teacher()
     dcfg = DistillConfig(rounds=3, steps_per_round=256, num_envs=2, epochs=4, minibatch_size=64, beta=1.0)
     history = distill_worker(config, macro, None, StateKeyPolicy(teacher_net), student, dcfg)
     assert history["env_steps"] == 3 * 256
@@ -47,10 +53,7 @@ def test_final_epochs_fit_the_aggregated_data_further_with_a_falling_learning_ra
 ) -> None:
     config = profile_config("smoke", inputs="vision+proprio", worker_max_steps=40)
     macro = MacroStep("pair", "right.hand", "crossbar.0")
-    torch.manual_seed(0)
-    teacher_net = MLPActorCritic(12 + 2 * 8 + 16, 6, hidden=32)
-    with torch.no_grad():
-        teacher_net.actor_mean[-1].weight.normal_(0.0, 0.5)
+    teacher_net = _varying_teacher()
     dcfg = DistillConfig(rounds=2, steps_per_round=256, num_envs=2, epochs=2, minibatch_size=64, final_epochs=4)
     student = HRLTrainer(config).worker(macro)
     lrs = []
