@@ -17,6 +17,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -44,14 +45,37 @@ METRIC_FIELDS = (
     "novel_states",
     "epsilon",
     "goal",
+    "td_loss",
+    "q_chosen",
+    "q_max",
 )
+WORKER_SCALARS = {
+    "pg_loss": "losses/policy_loss",
+    "v_loss": "losses/value_loss",
+    "entropy": "losses/entropy",
+    "approx_kl": "losses/approx_kl",
+    "clipfrac": "losses/clipfrac",
+    "explained_variance": "losses/explained_variance",
+    "steps_per_second": "charts/SPS",
+    "mean_return": "charts/episodic_return",
+    "success_rate": "charts/success_rate",
+}
+"""PPO update stats -> TensorBoard tag under each worker's name (CleanRL's tags)."""
 
 
 class RunDirError(RuntimeError):
     """A run directory is missing, incomplete or corrupt; the message says which file and why."""
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write `data` to `path` through a temporary sibling and a rename, with the user's umask
+    applied to the file's mode (as ``open`` would)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -59,14 +83,28 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
 
 
+def strict_json(data: Any) -> Any:
+    """`data` with every non-finite float (NaN, inf) replaced by None, so that it is strict JSON."""
+    if isinstance(data, float):
+        return data if math.isfinite(data) else None
+    if isinstance(data, dict):
+        return {k: strict_json(v) for k, v in data.items()}
+    if isinstance(data, list | tuple):
+        return [strict_json(v) for v in data]
+    return data
+
+
 def write_json(path: Path, data: Any) -> None:
-    atomic_write_bytes(path, (json.dumps(data, indent=2, sort_keys=True) + "\n").encode())
+    """Atomically write `data` as strict JSON (missing numbers as ``null``)."""
+    text = json.dumps(strict_json(data), indent=2, sort_keys=True, allow_nan=False)
+    atomic_write_bytes(path, (text + "\n").encode())
 
 
 def read_json(path: Path) -> Any:
@@ -78,18 +116,19 @@ def read_json(path: Path) -> Any:
         raise RunDirError(f"{path} is not valid JSON: {exc}") from exc
 
 
-def save_checkpoint(run_dir: Path, state: dict[str, Any]) -> Path:
-    """Atomically write ``checkpoints/last.pt``."""
+def save_checkpoint(run_dir: Path, state: dict[str, Any], name: str = CHECKPOINT) -> Path:
+    """Atomically write the checkpoint `name` (default ``checkpoints/last.pt``) of `run_dir`."""
     buffer = io.BytesIO()
     torch.save(state, buffer)
-    path = run_dir / CHECKPOINT
+    path = run_dir / name
     atomic_write_bytes(path, buffer.getvalue())
     return path
 
 
-def load_checkpoint(run_dir: Path) -> dict[str, Any]:
-    """Load ``checkpoints/last.pt`` with ``weights_only=True``; clear errors for missing/corrupt files."""
-    path = run_dir / CHECKPOINT
+def load_checkpoint(run_dir: Path, name: str = CHECKPOINT) -> dict[str, Any]:
+    """Load the checkpoint `name` (default ``checkpoints/last.pt``) with ``weights_only=True``; clear
+    errors for missing or corrupt files."""
+    path = run_dir / name
     if not path.is_file():
         raise RunDirError(f"no checkpoint at {path}: is {run_dir} a flatland-train run directory?")
     try:
@@ -124,7 +163,20 @@ class MetricsLog:
             step = int(row["iteration"])
             for key in ("worker_success", "worker_steps", "reward", "novel_states", "epsilon", "env_steps"):
                 self._tb.add_scalar(f"manager/{key}", float(row[key]), step)
-            self._tb.add_scalar(f"worker_success/{row['macro_step']}", float(row["worker_success"]), step)
+            for key in ("td_loss", "q_chosen", "q_max"):
+                if key in row and math.isfinite(float(row[key])):
+                    self._tb.add_scalar(f"manager/{key}", float(row[key]), step)
+            self._tb.add_scalar(f"worker_success/{tag_name(row['macro_step'])}", float(row["worker_success"]), step)
+
+    def write_worker_update(self, worker: str, update: dict[str, Any], env_steps: int) -> None:
+        """One PPO update of `worker` as TensorBoard scalars ``<worker>/losses/...`` and
+        ``<worker>/charts/...`` at the run's env-step count `env_steps`."""
+        if self._tb is None:
+            return
+        for key, tag in WORKER_SCALARS.items():
+            value = update.get(key)
+            if isinstance(value, int | float) and math.isfinite(value):
+                self._tb.add_scalar(f"{tag_name(worker)}/{tag}", float(value), env_steps)
 
     def truncate_after(self, iteration: int) -> None:
         """Drop rows past `iteration` (after a resume from an older checkpoint)."""
@@ -143,6 +195,11 @@ class MetricsLog:
         self._fh.close()
         if self._tb is not None:
             self._tb.close()
+
+
+def tag_name(label: str) -> str:
+    """A macro-step label or worker key as a TensorBoard tag part: ``right.hand_to_crossbar.1``."""
+    return label.replace(" -> ", "_to_").replace(" @ ", "@").replace(" ", "_")
 
 
 def read_metrics(run_dir: Path) -> list[dict[str, str]]:

@@ -1,5 +1,5 @@
 """flatland-play, flatland-eval and flatland-train's --resume/--init-from: outputs, determinism,
-clear errors (exit code 2), run directories untouched."""
+clear errors (exit code 2), run directories untouched. (The pipeline's stages: tests/test_train_pipeline.py.)"""
 
 from __future__ import annotations
 
@@ -53,8 +53,12 @@ def test_play_writes_media_and_report(tmp_path: Path) -> None:
 
 
 def _smoke(out: Path, seed: int) -> Path:
-    flags = ["--profile", "smoke", "--inputs", "state", "--iterations", "2", "--seed", str(seed)]
-    train_main([*flags, "--out", str(out), "--no-eval"])
+    """A finished smoke pipeline run with state inputs (two decisions)."""
+    config = out.parent / f"two-decisions-{seed}.json"
+    config.write_text(json.dumps({"iterations": 2}))
+    train_main(
+        ["--profile", "smoke", "--inputs", "state", "--seed", str(seed), "--config", str(config), "--out", str(out)]
+    )
     return out
 
 
@@ -72,9 +76,9 @@ def smoke_run_s1(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def flat_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The smallest flat baseline: one PPO rollout of 256 steps, one evaluation episode."""
     root = tmp_path_factory.mktemp("runs")
-    (root / "tiny.json").write_text(json.dumps({"worker_steps": 256, "eval_episodes": 1}))
+    (root / "tiny.json").write_text(json.dumps({"pipeline": {"test_episodes": 1}}))
     out = root / "flat"
-    flags = ["--baseline", "flat", "--profile", "smoke", "--inputs", "state", "--iterations", "1"]
+    flags = ["--baseline", "flat", "--profile", "smoke", "--inputs", "state", "--budget", "256"]
     train_main([*flags, "--config", str(root / "tiny.json"), "--out", str(out)])
     return out
 
@@ -202,7 +206,7 @@ def test_resume_rejects_flags_that_contradict_the_checkpoint(
 ) -> None:
     run = _copy(smoke_run, tmp_path)
     before = _digest(run)
-    resume = ["--resume", "--out", str(run), "--no-eval"]
+    resume = ["--resume", "--out", str(run)]
     _fails(train_main, [*resume, "--inputs", "vision"], capsys, "trained with inputs=state", "--inputs vision")
     _fails(train_main, [*resume, "--backend", "pybullet"], capsys, "trained with backend=pymunk", "--backend pybullet")
     _fails(
@@ -213,7 +217,7 @@ def test_resume_rejects_flags_that_contradict_the_checkpoint(
         "--scene single_stick",
     )
     assert _digest(run) == before
-    train_main([*resume, "--inputs", "state", "--backend", "pymunk"])  # matching flags are fine
+    train_main([*resume, "--inputs", "state", "--backend", "pymunk"])  # matching flags are fine (a finished run)
     assert json.loads((run / runs.SUMMARY).read_text())["iterations"] == 2
 
 
@@ -221,11 +225,13 @@ def test_resume_with_config_changes_the_run_settings_but_not_what_it_was_built_o
     smoke_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture
 ) -> None:
     run = _copy(smoke_run, tmp_path)
-    resume = ["--resume", "--out", str(run), "--iterations", "2", "--no-eval"]
+    resume = ["--resume", "--out", str(run)]
     for fields, expected in [
         ({"seed": 99}, "changes seed"),
         ({"ddqn": {"batch_size": 8}}, "changes ddqn"),
-        ({"polish_chaind": True}, "unknown config field(s) ['polish_chaind']"),
+        ({"pool_sise": 7}, "unknown config field(s) ['pool_sise']"),
+        ({"pool_size": "abc"}, "'pool_size' must be an integer"),
+        ({"ppo": {"learning_rate": -1}}, "'ppo.learning_rate' must be a positive"),
     ]:
         bad = tmp_path / "bad.json"
         bad.write_text(json.dumps(fields))
@@ -233,24 +239,20 @@ def test_resume_with_config_changes_the_run_settings_but_not_what_it_was_built_o
         _fails(train_main, [*resume, "--config", str(bad)], capsys, f"--config {bad}", expected)
         assert _digest(run) == before
     good = tmp_path / "polish.json"
-    good.write_text(json.dumps({"polish_chained": True, "pool_size": 7, "ppo": {"learning_rate": 1e-3}, "seed": 0}))
+    fields = {"search_decisions": 3, "pool_size": 7, "ppo": {"learning_rate": 1e-3}, "seed": 0}
+    good.write_text(json.dumps(fields))
     train_main([*resume, "--config", str(good)])
     config = torch.load(run / runs.CHECKPOINT, weights_only=True)["config"]
-    assert config["polish_chained"] and config["pool_size"] == 7 and config["ppo"]["learning_rate"] == 1e-3
+    assert config["search_decisions"] == 3 and config["pool_size"] == 7 and config["ppo"]["learning_rate"] == 1e-3
     assert config["ppo"]["num_envs"] == 4  # the rest of the nested settings stay
     recorded = json.loads((run / runs.CONFIG).read_text())
-    assert recorded["polish_chained"] and recorded["resumed_with"] == [
-        {
-            "config": str(good),
-            "fields": {"polish_chained": True, "pool_size": 7, "ppo": {"learning_rate": 1e-3}, "seed": 0},
-        }
-    ]
+    assert recorded["pool_size"] == 7 and recorded["resumed_with"] == [{"config": str(good), "fields": fields}]
 
 
 def test_init_from_bad_input(smoke_run: Path, flat_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     before = _digest(smoke_run)
     out = tmp_path / "ft"
-    new = ["--out", str(out), "--no-eval", "--iterations", "1"]
+    new = ["--out", str(out)]
     _fails(train_main, ["--init-from", str(tmp_path / "missing"), *new], capsys, "does not exist")
     (tmp_path / "empty").mkdir()
     _fails(train_main, ["--init-from", str(tmp_path / "empty"), *new], capsys, "no checkpoint at")
@@ -261,15 +263,9 @@ def test_init_from_bad_input(smoke_run: Path, flat_run: Path, tmp_path: Path, ca
     _fails(train_main, ["--init-from", str(smoke_run), "--resume", *new], capsys, "pass one of them")
     _fails(
         train_main,
-        ["--init-from", str(smoke_run), "--inputs", "vision", *new],
-        capsys,
-        "was trained with inputs=state but --inputs vision was passed",
-    )
-    _fails(
-        train_main,
         ["--init-from", str(smoke_run), "--scene", "single_stick", *new],
         capsys,
-        "was trained with scene=paper_t_tool but --scene single_stick was passed",
+        "was trained with inputs=state on scene=paper_t_tool but the new run has scene=single_stick",
     )
     _fails(train_main, ["--init-from", str(smoke_run), "--out", str(smoke_run)], capsys, "already holds a run")
     assert _digest(smoke_run) == before and not out.exists()
@@ -297,9 +293,9 @@ def test_init_trainer_from_keeps_the_manager_and_workers_but_not_the_measurement
 def test_init_from_fine_tunes_on_another_backend(smoke_run: Path, tmp_path: Path) -> None:
     before = _digest(smoke_run)
     out = tmp_path / "ft"
-    train_main(
-        ["--backend", "pybullet", "--init-from", str(smoke_run), "--iterations", "1", "--out", str(out), "--no-eval"]
-    )
+    one = tmp_path / "one.json"
+    one.write_text(json.dumps({"iterations": 1}))
+    train_main(["--backend", "pybullet", "--init-from", str(smoke_run), "--config", str(one), "--out", str(out)])
     config = json.loads((out / runs.CONFIG).read_text())
     assert config["init_from"] == str(smoke_run) and config["backend"] == "pybullet"
     assert config["inputs"] == "state" and config["seed"] == 0 and config["iterations"] == 1
@@ -307,88 +303,10 @@ def test_init_from_fine_tunes_on_another_backend(smoke_run: Path, tmp_path: Path
     assert state["iteration"] == 1 and state["config"]["backend"] == "pybullet" and "init_from" not in state["config"]
     assert state["manager"]["num_steps"] == runs.load_checkpoint(smoke_run)["manager"]["num_steps"] + 1
     assert _digest(smoke_run) == before
-    train_main(["--resume", "--out", str(out), "--iterations", "1", "--no-eval"])  # the new run resumes
+    train_main(["--resume", "--out", str(out)])  # the new run resumes (finished: nothing left to do)
 
 
-def test_distill_from_a_state_run_gives_a_pixel_run(smoke_run: Path, tmp_path: Path) -> None:
-    out = tmp_path / "distilled"
-    before = _digest(smoke_run)
-    train_main(
-        [
-            *("--distill-from", str(smoke_run), "--inputs", "vision", "--out", str(out)),
-            *("--distill-rounds", "1", "--distill-steps", "16", "--no-eval"),
-        ]
-    )
-    assert _digest(smoke_run) == before
-    state = torch.load(out / runs.CHECKPOINT, weights_only=True)
-    assert state["config"]["inputs"] == "vision"
-    assert json.loads((out / runs.CONFIG).read_text())["distill_from"] == str(smoke_run)
-    report = json.loads((out / "distill.json").read_text())
-    assert set(report["macro_steps"]) <= set(state["workers"])
-    teacher = torch.load(smoke_run / runs.CHECKPOINT, weights_only=True)
-    assert state["manager"]["num_steps"] == teacher["manager"]["num_steps"]
-
-
-def test_distill_from_with_init_from_goes_on_from_the_earlier_students(
-    smoke_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture
-) -> None:
-    first, second = tmp_path / "first", tmp_path / "second"
-    common = ("--distill-from", str(smoke_run), "--inputs", "vision", "--distill-steps", "16", "--no-eval")
-    train_main([*common, "--distill-rounds", "1", "--out", str(first)])
-    before = _digest(first)
-    train_main([*common, "--distill-rounds", "2", "--init-from", str(first), "--out", str(second)])
-    assert _digest(first) == before
-    earlier = json.loads((first / "distill.json").read_text())["macro_steps"]
-    report = json.loads((second / "distill.json").read_text())
-    assert report["continued"] == list(earlier)  # (tests/agents/test_distill.py checks the weights)
-    old, new = runs.load_checkpoint(first)["workers"], runs.load_checkpoint(second)["workers"]
-    for key in earlier:  # the record goes on: one round's steps, then two more rounds'
-        assert new[key]["steps"] == old[key]["steps"] + report["macro_steps"][key]["env_steps"]
-        assert len(new[key]["success"]) == len(old[key]["success"]) + 2
-    assert json.loads((second / runs.CONFIG).read_text())["init_from"] == str(first)
-    with pytest.raises(SystemExit):
-        train_main(
-            [*common[:-1], "--inputs", "vision+proprio", "--init-from", str(first), "--out", str(tmp_path / "x")]
-        )
-    assert "inputs=vision" in capsys.readouterr().err and not (tmp_path / "x").exists()
-
-
-def test_distill_from_needs_a_state_teacher(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    with pytest.raises(SystemExit):
-        train_main(["--distill-from", str(tmp_path / "nowhere"), "--out", str(tmp_path / "x")])
-    assert "does not exist" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        train_main(["--distill-from", str(tmp_path), "--inputs", "state", "--out", str(tmp_path / "x")])
-    assert "pixel workers" in capsys.readouterr().err
-    assert not (tmp_path / "x").exists()
-
-
-def test_distill_flags_out_of_range_fail_naming_the_flag(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    for flag, value in (("--distill-final-epochs", "-1"), ("--distill-buffer", "0")):
-        argv = ["--distill-from", str(tmp_path), "--inputs", "vision", flag, value, "--out", str(tmp_path / "x")]
-        _fails(train_main, argv, capsys, flag)
-    assert not (tmp_path / "x").exists()
-
-
-def test_stop_at_goal_ends_the_decisions_at_the_first_goal(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from flatland_tools.agents.hrl import HRLTrainer
-
-    real_step = HRLTrainer.step
-
-    def step_with_goal_at_2(self: HRLTrainer) -> dict:
-        metrics = real_step(self)
-        metrics["goal"] = metrics["goal"] or self.iteration == 2  # as if decision 2 brought the target home
-        return metrics
-
-    monkeypatch.setattr(HRLTrainer, "step", step_with_goal_at_2)
-    out = tmp_path / "run"
-    flags = ["--profile", "smoke", "--inputs", "state", "--iterations", "5", "--stop-at-goal", "--no-eval"]
-    train_main([*flags, "--out", str(out)])
-    assert json.loads((out / runs.SUMMARY).read_text())["iterations"] == 2
-    assert len(runs.read_metrics(out)) == 2
-
-
-SHIPPED_CONFIGS = sorted((Path(__file__).parent.parent / "configs").glob("*.json"))
+SHIPPED_CONFIGS = sorted((Path(__file__).parent.parent / "configs").rglob("*.json"))
 
 
 @pytest.mark.parametrize("path", SHIPPED_CONFIGS, ids=lambda p: p.name)
@@ -398,3 +316,4 @@ def test_shipped_config_files_name_only_real_fields(path: Path) -> None:
     merged = merge_config(base, layer).to_dict()
     for key, value in layer.items():
         assert merged[key] == ({**base[key], **value} if isinstance(value, dict) else value), key
+    assert merged != base  # each file changes something

@@ -56,11 +56,12 @@ print("profile:", PROFILE)
 # %% [markdown]
 # ## Train
 #
-# `--inputs vision+proprio` is the paper's best setting. `--threads 1` is the fastest on a small
-# shared CPU. Interrupting (Ctrl-C) saves a checkpoint; `--resume` continues it.
+# `--inputs vision+proprio` is the paper's best setting. The run goes through the pipeline's
+# stages (`stage.json` records them); interrupting (Ctrl-C) saves, and `--resume` continues from
+# the stage where it stopped.
 
 # %%
-train_main(["--profile", PROFILE, "--inputs", "vision+proprio", "--seed", "0", "--out", str(RUN), "--threads", "1"])
+train_main(["--profile", PROFILE, "--inputs", "vision+proprio", "--seed", "0", "--out", str(RUN)])
 print(sorted(p.name for p in RUN.iterdir()))
 summary = json.loads((RUN / "summary.json").read_text())
 print({k: summary[k] for k in ("iterations", "env_steps", "wall_s", "novel_states", "sequence")})

@@ -25,14 +25,12 @@
 #    recover from its own mistakes, which plain behaviour cloning never shows it).
 #
 # The manager (its Q-network, the discovered abstract states and their start states) is carried
-# over unchanged. On the command line this is
-# `flatland-train --distill-from STATE_RUN --inputs vision+proprio --out PIXEL_RUN`.
-#
-# DAgger can go on from an earlier student: `--init-from PIXEL_RUN` starts each student from that
-# run's worker. `--distill-own-starts 100` also runs that run's own sequence on 100 fresh layouts and
-# adds the states it reaches at each node to the teacher's start states there. A student's next
-# macro-step begins where the *student* left the world, not where the teacher would have.
-# `--distill-processes 2` distils two macro-steps at once, one per core.
+# over unchanged. `flatland-train --inputs vision+proprio` does all of this by itself: its
+# `distill` stage runs DAgger stages from the state teacher, each going on from the last kept
+# students; from the second stage on the students also run their own sequence on fresh training
+# layouts and the states they reach join the teacher's start states (a student's next macro-step
+# begins where the *student* left the world), and a stage is kept only if the students validate
+# better (`pipeline.distill_*` config fields).
 
 # %%
 import os
@@ -61,8 +59,8 @@ shutil.rmtree(TEACHER_RUN, ignore_errors=True)
 # few thousand steps (see tutorial 4).
 
 # %%
-iterations = "4" if SMALL else "40"
-train_main(["--profile", "smoke", "--inputs", "state", "--iterations", iterations, "--out", str(TEACHER_RUN)])
+(OUT / "teacher.json").write_text('{"iterations": %d}' % (4 if SMALL else 40))
+train_main(["--profile", "smoke", "--inputs", "state", "--config", str(OUT / "teacher.json"), "--out", str(TEACHER_RUN)])
 teacher = load_trainer(runs.load_checkpoint(TEACHER_RUN))
 best = max(teacher.workers.values(), key=lambda w: w.success[-1] if w.success else 0.0)
 print("teacher's best worker:", best.macro.label, "training success", best.success[-1:])

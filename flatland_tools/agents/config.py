@@ -1,12 +1,68 @@
-"""`HRLConfig`: every number of a hierarchical run, and the named profiles (smoke, quick, paper)."""
+"""`HRLConfig`: every number of a run, its `PipelineConfig`, and the named profiles.
+
+Profiles: ``smoke`` (seconds; CI), ``quick`` (the pipeline on 2 CPU cores), ``paper`` (the full
+budget), ``paper_method`` (the paper's own method: pixel workers trained by PPO inside the
+hierarchy, its rewards, no masks, the DDQN's greedy sequence; the honest comparison).
+"""
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 from flatland_tools.agents.ddqn import DDQNConfig
 from flatland_tools.agents.ppo import PPOConfig
+
+PLANS = ("ways_home", "greedy")
+INPUTS = ("vision+proprio", "vision", "state")
+BACKENDS = ("pymunk", "pybullet")
+
+
+@dataclass
+class PipelineConfig:
+    """The stages of ``flatland-train`` after the manager's discovery, and their budgets."""
+
+    teacher_inputs: str = "state"
+    """Worker inputs of the hierarchy's own training: ``state`` (then distilled into the run's pixel
+    inputs) or ``same`` (the run's inputs, as in the paper: no teacher)."""
+    budget_steps: int = 12_000_000
+    """Env steps the hierarchy's stages (discovery, polish, practice) may use in all."""
+    stop_at_way_home: bool = True
+    """Discovery ends at the first decision that brings the target home (False: it runs all
+    `HRLConfig.iterations` decisions, as the paper's training does)."""
+    polish_rounds: int = 60
+    """Chained polish rounds along the plan at most (each from k fresh training layouts)."""
+    practice_rounds: int = 20
+    """Practice rounds at most (polish in which every worker along the plan trains a chunk)."""
+    validate_every: int = 5
+    """Polish or practice rounds between validations (the best validated state is kept)."""
+    validation_episodes: int = 50
+    """Validation layouts per measurement (`VALIDATION` range)."""
+    target_success: float = 0.95
+    """A phase ends early once a validation measures at least this success (fraction)."""
+    ways_validated: int = 3
+    """Ways home (best chained tallies first) measured at each validation; the best is kept."""
+    distill_stages: int = 3
+    """DAgger stages at most; a stage is kept only if validation improves, else distillation ends."""
+    distill_rounds: int = 8
+    """DAgger rounds per stage and macro-step."""
+    distill_steps: int = 2048
+    """Student-driven env steps labelled per round and macro-step."""
+    distill_final_epochs: int = 10
+    """Passes over all labelled data after a stage's last round (learning rate falling to 0)."""
+    distill_stop_success: float = 0.95
+    """A macro-step's DAgger rounds end once two rounds in a row, the student acting alone,
+    succeeded at least this often (fraction of episodes; above 1: never)."""
+    distill_own_episodes: int = 100
+    """From the second stage on: training layouts on which the students run their own sequence;
+    the states they reach join the teacher's start states."""
+    distill_buffer: int = 24_000
+    """Labelled samples kept per macro-step (about 85 KB each for 4 stacked 84x84 frames)."""
+    distill_processes: int = 1
+    """Macro-steps distilled at once, one process each (one per spare CPU core)."""
+    test_episodes: int = 100
+    """Test layouts (`TEST` range) of the final evaluation."""
 
 
 @dataclass
@@ -14,20 +70,25 @@ class HRLConfig:
     """Everything a run needs; every number is a field (saved as ``config.json`` in the run)."""
 
     scene: str = "paper_t_tool"
+    """Preset name or path of a .json/.toml scene file."""
     backend: str = "pymunk"
+    """Physics engine: ``pymunk`` (2D) or ``pybullet`` (3D)."""
     inputs: str = "vision+proprio"
+    """Observations of the final workers: ``vision+proprio``, ``vision`` or ``state``."""
     seed: int = 0
+    """Seed of every generator of the run (layouts drawn from the training range)."""
     iterations: int = 200
-    """Manager decisions (each trains and runs one worker)."""
+    """Manager decisions of the discovery stage at most (each trains and/or runs one worker)."""
     worker_steps: int = 8192
-    """PPO environment steps per training chunk."""
+    """PPO env steps per training chunk."""
     max_chunks: int = 1
     """Training chunks a decision may spend on its worker: training goes on while the worker's mean
-    training return keeps rising (and it has not reached `success_threshold`), stops after two
+    training return or success keeps rising (and is below `success_threshold`), stops after two
     chunks without a rise. 1 = the paper's fixed budget per decision."""
     worker_max_steps: int = 300
     """Step cap of one sub-task episode (control steps of 0.1 s)."""
     k_start_states: int = 5
+    """Worker runs per decision (the paper's k), each from a saved start state of the node."""
     pool_size: int = 40
     """Start states kept per node (the latest successful end states of the macro-steps into it)."""
     success_threshold: float = 0.6
@@ -35,136 +96,227 @@ class HRLConfig:
     max_depth: int = 6
     """Macro-steps per manager episode."""
     novelty_scale: float = 1.0
+    """Manager reward for reaching an abstract state (see `novelty_mode`)."""
     novelty_mode: str = "first_visit"
     """``first_visit`` (the paper's "new state" reward) or ``inverse_sqrt`` (1/sqrt(visits))."""
     goal_reward: float = 10.0
+    """Manager reward for bringing the target home."""
     mask_macro_steps: bool = True
-    """Hide the macro-steps that cannot change anything at a node (see the module docstring)."""
+    """Hide the macro-steps that cannot change the abstract state at a node (`agents/masks.py`)."""
     mask_uncarried_pairs: bool = True
-    """Also hide pairs of two points that no arm carries (two loose tools): a worker moves things
-    with its arms, so it could only push one loose tool onto another."""
+    """Also hide pairs of two points that no arm carries (two loose tools)."""
     skip_training_above: float = 0.8
-    """An existing worker is first run k times at the node; if it succeeds at least this often it is
-    not trained there (its PPO budget goes to the macro-steps still being learned)."""
+    """An existing worker is first run k times at the node; if it succeeds at least this often it
+    is not trained there."""
     node_specific_goal_workers: bool = False
-    """One target-to-goal worker per abstract state (the tool built there) instead of one for all:
-    dragging with a T and with an L are different skills, and training one network at every node
-    would make each tool's practice disturb the others'."""
-    warm_start_goal_workers: bool = True
-    """With `node_specific_goal_workers`: a new node's target-to-goal worker starts as a copy of the
-    most-trained one so far, so what moving a target with a tool has in common can carry over. Not
-    shown to help yet: seed 4 found no goal from scratch (371 decisions) nor with it (538)."""
+    """One target-to-goal worker per abstract state (the tool built there) instead of one for all."""
     try_goal_at_new_nodes: bool = False
-    """The first decision at a node where the target-to-goal macro-step is allowed and was never
-    tried is that macro-step: every tool configuration the agent builds is tested for the task
-    once. Without it, the DDQN learns from failed drags elsewhere that dragging is bad and, at
-    epsilon 0.1 over ~20 macro-steps, rarely tries it where it would work (seed 2 visited three
-    nodes from whose start states the scripted oracle drags 60-70% of the time 4-15 times each
-    and never tried the drag there; a fresh drag worker trained from one of them reached 60%
-    greedy success after 65k steps). Not shown to help yet: with it, seeds 2 and 3 tried the drag
-    at such nodes but found no goal in ~43 min each (the shared drag worker did not learn there)."""
+    """The first decision at a node where target-to-goal is allowed and untried is that macro-step."""
     promising_retries: int = 0
-    """A decision whose worker, after training, shows promise (some of its k runs, or some episodes
-    of its last training chunk, succeeded) but stays below `success_threshold` trains it again
-    (another `max_chunks` round) and reruns it, up to this many more times: a skill that has begun
-    to work gets the budget to finish there, instead of waiting for the manager to pick it again
-    (a fresh drag worker's training success went 0.01-0.12 over 131k steps at a node where the
-    oracle drags 10/10; the run had stopped after 34k). 0 = the paper's one try. With 3 (and the
-    rest of ``configs/quick_state_retry.json``) seed 3 found its goal at decision 65; seeds 2 and 4
-    found none in ~50 min each."""
-    replay_goal_history: bool = False
-    """Plan (`HRLTrainer.planned_sequence`, which `--polish`, evaluation and distillation follow) by
-    replaying the sequence of macro-steps after which the drag worked most often from a fresh layout
-    (`HRLTrainer.goal_history`), instead of the most reliable path through the discovered abstract
-    transitions."""
-    polish_practice: bool = True
-    """During `HRLTrainer.polish`: train every worker along the plan at least one chunk (True), or
-    only those that fail there (False: a worker that succeeds at least `skip_training_above` is
-    only run). Seed 3's drag worker went from 60-100% to 0% over rounds of practice along its plan."""
-    practice_check_runs: int = 0
-    """With `polish_practice`: before and after a practice chunk of a worker that already exists,
-    run it greedily from (up to) this many of its training start states, the same ones both times;
-    if it succeeds less often after, the chunk is undone (network, optimizer and record put back).
-    0 = no check. Unchecked practice raised seeds 4 and 5 from 89% and 88% to 96% and 93%, and
-    lowered seeds 6, 2 and 7 (82%, 74%, 58% to 61%, 40%, 20%, each through the drag); checked with
-    40 runs, seed 2 still fell to 39%, so this check does not catch that decline."""
-    polish_chained: bool = False
-    """During `HRLTrainer.polish`: run each macro-step of the plan from the end states the previous
-    one reached in the same round (fresh layouts at the root), each in turn, as an evaluation does,
-    instead of from its node's saved pool; a worker that fails there trains from the chained states
-    gathered at its place in the plan over rounds (`HRLTrainer.plan_pools`). Pools fed from pools
-    drift to a few layouts along the chain (seed 3's drag node held start states from two layouts),
-    so a plan can look reliable in polish and fail when run from fresh layouts (seed 3: 0% over
-    100 episodes). A first version trained failing workers from this round's at most k states
-    alone (drawn with replacement, so fewer layouts still) and did not close the gap."""
-    compare_ways_home: bool = False
-    """With `polish_chained` and `replay_goal_history`: the plan is chosen among all the ways home
-    found so far (every start-state history after which the drag worked, plus the drag) by how
-    often each brought the target home in its latest chained polish rounds from fresh layouts
-    (`HRLTrainer.plan_tallies`), not by the drag's tally from saved start states. Polish tries a way
-    not yet run chained before one that keeps failing (an optimistic (home + 1) / (runs + 2) score);
-    evaluation and distillation follow the best measured one. The first way home found can leave
-    the tool where dragging rarely works from fresh layouts (seeds 3 and 5: the scripted oracle
-    drags 9/40 and 0/40 from their chained drag start states)."""
+    """Extra train-and-run rounds, within one decision, for a worker that shows promise (some
+    success in its runs or last chunk) but stays below `success_threshold`."""
+    plan: str = "ways_home"
+    """The sequence polished, validated and evaluated: ``ways_home`` (the way home, among those
+    found, that validates best) or ``greedy`` (the DDQN's greedy sequence)."""
     search_decisions: int = 0
-    """During chained polish: after a round that brought the target home from fewer than
-    `success_threshold` of its layouts, this many of the manager's own decisions (exploring as in
-    training), which can find other ways home for `compare_ways_home` to compare. 0 = none."""
-    search_keeps_plan_workers: bool = False
-    """During those search decisions, the workers the failing round ran are saved before and put
-    back after, so that training them at other nodes cannot undo what polish taught them along the
-    plan (a worker is shared by every node it runs at; on seed 3 the best way's chained success fell
-    from 0.36-1.0 of its layouts to none in the last rounds of a searching polish). Workers of the
-    other macro-steps keep what the search taught them. Seed 7, 20 rounds: 55% with it, 35%
-    without, but the two searches found different ways home (one run each)."""
+    """Manager decisions (exploring) after a polish round that brought fewer than
+    `success_threshold` of its layouts home: they can find other ways home."""
     overlap_worker_rollouts: bool = False
-    """Train workers with `OverlappedPPO` (a collector process steps the envs while this one
-    updates the network: two cores) instead of the synchronous `train_ppo`. Each training chunk
-    starts a process, so this pays off for pixel workers, whose chunks take tens of seconds, and
-    not for state ones (``benchmarks/worker_chunks.py`` measures both)."""
+    """Train workers with `OverlappedPPO` (a second process steps the envs; pays off for pixel
+    workers only, see ``benchmarks/worker_chunks.py``)."""
     goal_approach_scale: float = 5.0
     """Worker reward per metre the nearest tool magnet gains on the target in the target-to-goal
     macro-step (0 = the paper's reward, which pays only once the target moves)."""
     progress_scale: float = 2.0
-    """Manager bonus per unit rise of a worker's competence at a node (learning progress); competence
-    is the mean over the k runs of 1 for a success, else the fraction of the distance closed."""
+    """Manager bonus per unit rise of a worker's competence at a node (0 = none, as in the paper)."""
     decision_cost: float = 0.1
-    """Manager reward paid for every decision: repeated failures and loops look worse than
-    untried macro-steps (whose Q-values start near 0), so the manager keeps exploring."""
+    """Manager reward subtracted for every decision (0 = none, as in the paper)."""
     restart_from_known: float = 0.5
-    """Probability that a manager episode starts at a discovered node (from its saved start states)
-    instead of the initial one, picked with weight 1/sqrt(visits) (Go-Explore style)."""
-    worker_log_std_init: float = 0.0
-    """Initial log standard deviation of a new worker's Gaussian policy (0: std 1, as in CleanRL and
-    SB3). Actions are clipped to [-1, 1], so a wide Gaussian acts nearly bang-bang while its mean,
-    which the greedy runs use, may be small: a drag worker reached 0.21 training success and 0.00
-    greedy after 262k steps. Less noise did not help there: with -0.5, -1.0 or -1.6 the drag never
-    succeeded in 262k steps (one run each), so the default stays 0."""
+    """Probability that a manager episode starts at a discovered node instead of the initial one."""
     frame_stack: int = 4
+    """Image frames a pixel worker sees at once."""
     eval_episodes: int = 100
+    """Default episodes of ``flatland-eval`` for this run."""
     torch_threads: int = 1
-    """torch threads while training (one is much faster than two on a shared 2-core machine)."""
+    """torch threads while training (one is fastest on a shared 2-core machine)."""
     ppo: PPOConfig = field(default_factory=lambda: PPOConfig(anneal_lr=False, ent_coef=0.0))
     ddqn: DDQNConfig = field(default_factory=lambda: DDQNConfig(gamma=0.999, eps_decay_steps=150))
+    pipeline: PipelineConfig = field(default_factory=PipelineConfig)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> HRLConfig:
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"unknown config field(s) {unknown}; valid fields are {sorted(known)}")
+        """The config of a ``to_dict()``-shaped dict; ``ValueError`` naming the field for unknown fields,
+        wrong types or values out of range."""
+        if not isinstance(data, dict):
+            raise ValueError(f"a config must be a JSON object of fields, not {type(data).__name__}")
         data = dict(data)
-        ppo = PPOConfig(**data.pop("ppo", {}))
-        ddqn_data = dict(data.pop("ddqn", {}))
-        if "adam_betas" in ddqn_data:
-            ddqn_data["adam_betas"] = tuple(ddqn_data["adam_betas"])
-        return cls(**data, ppo=ppo, ddqn=DDQNConfig(**ddqn_data))
+        nested = {
+            "ppo": (PPOConfig, data.pop("ppo", {})),
+            "ddqn": (DDQNConfig, data.pop("ddqn", {})),
+            "pipeline": (PipelineConfig, data.pop("pipeline", {})),
+        }
+        _check_fields(cls, data, "")
+        built: dict[str, Any] = {}
+        for name, (kind, values) in nested.items():
+            if not isinstance(values, dict):
+                raise ValueError(f"config field {name!r} must be an object of fields, not {type(values).__name__}")
+            values = dict(values)
+            if name == "ddqn" and isinstance(values.get("adam_betas"), list):
+                values["adam_betas"] = tuple(values["adam_betas"])
+            _check_fields(kind, values, f"{name}.")
+            built[name] = kind(**values)
+        config = cls(**data, **built)
+        config.check()
+        return config
+
+    def check(self) -> None:
+        """``ValueError`` naming the first field whose value is out of range."""
+        _one_of("scene", self.scene, None)
+        _one_of("backend", self.backend, BACKENDS)
+        _one_of("inputs", self.inputs, INPUTS)
+        _one_of("plan", self.plan, PLANS)
+        _one_of("novelty_mode", self.novelty_mode, ("first_visit", "inverse_sqrt"))
+        _one_of("pipeline.teacher_inputs", self.pipeline.teacher_inputs, ("state", "same"))
+        for name, low in (
+            ("seed", 0),
+            ("iterations", 0),
+            ("worker_steps", 1),
+            ("max_chunks", 1),
+            ("worker_max_steps", 1),
+            ("k_start_states", 1),
+            ("pool_size", 1),
+            ("max_depth", 1),
+            ("promising_retries", 0),
+            ("search_decisions", 0),
+            ("frame_stack", 1),
+            ("eval_episodes", 1),
+            ("torch_threads", 1),
+            ("pipeline.budget_steps", 0),
+            ("pipeline.polish_rounds", 0),
+            ("pipeline.practice_rounds", 0),
+            ("pipeline.validate_every", 1),
+            ("pipeline.validation_episodes", 1),
+            ("pipeline.ways_validated", 1),
+            ("pipeline.distill_stages", 1),
+            ("pipeline.distill_rounds", 1),
+            ("pipeline.distill_steps", 8),
+            ("pipeline.distill_final_epochs", 0),
+            ("pipeline.distill_own_episodes", 0),
+            ("pipeline.distill_buffer", 1),
+            ("pipeline.distill_processes", 1),
+            ("pipeline.test_episodes", 1),
+            ("ppo.num_envs", 1),
+            ("ppo.num_steps", 1),
+            ("ppo.minibatch_size", 1),
+            ("ppo.update_epochs", 1),
+            ("ddqn.buffer_size", 1),
+            ("ddqn.batch_size", 1),
+            ("ddqn.eps_decay_steps", 1),
+            ("ddqn.hidden", 1),
+        ):
+            _at_least(name, self._get(name), low)
+        for name in ("success_threshold", "skip_training_above", "restart_from_known", "pipeline.target_success"):
+            _fraction(name, self._get(name))
+        _finite("pipeline.distill_stop_success", self.pipeline.distill_stop_success, nonnegative=True)
+        for name in ("novelty_scale", "goal_reward", "goal_approach_scale", "progress_scale", "decision_cost"):
+            _finite(name, self._get(name), nonnegative=True)
+        for name in ("ppo.learning_rate", "ddqn.learning_rate"):
+            _finite(name, self._get(name), positive=True)
+        for name in ("ppo.gamma", "ppo.gae_lambda", "ddqn.gamma"):
+            _fraction(name, self._get(name))
+
+    def _get(self, dotted: str) -> Any:
+        value: Any = self
+        for part in dotted.split("."):
+            value = getattr(value, part)
+        return value
+
+
+def _check_fields(kind: type, data: dict[str, Any], prefix: str) -> None:
+    """``ValueError`` for a key of `data` that is not a field of dataclass `kind`, or a value whose
+    type does not match the field's default (bools are not numbers, ints are floats)."""
+    known = {f.name: f for f in fields(kind)}
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        valid = ", ".join(sorted(known))
+        raise ValueError(f"unknown config field(s) {[prefix + u for u in unknown]}; valid fields: {valid}")
+    defaults = kind()
+    for name, value in data.items():
+        expected = getattr(defaults, name)
+        if value is None and "None" in str(known[name].type):
+            continue
+        if expected is None:
+            expected = 0.0  # the optional numbers (e.g. ppo.target_kl) are numbers when given
+        if not _same_kind(expected, value):
+            raise ValueError(
+                f"config field {prefix + name!r} must be {_kind_name(expected)}, got {value!r} ({type(value).__name__})"
+            )
+
+
+def _same_kind(expected: Any, value: Any) -> bool:
+    if isinstance(expected, bool):
+        return isinstance(value, bool)
+    if isinstance(value, bool):
+        return False
+    if isinstance(expected, int):
+        return isinstance(value, int)
+    if isinstance(expected, float):
+        return isinstance(value, int | float)
+    if isinstance(expected, tuple):
+        return isinstance(value, tuple | list) and all(
+            isinstance(v, int | float) and not isinstance(v, bool) for v in value
+        )
+    return isinstance(value, type(expected))
+
+
+def _kind_name(expected: Any) -> str:
+    if isinstance(expected, bool):
+        return "true or false"
+    if isinstance(expected, int):
+        return "an integer"
+    if isinstance(expected, float):
+        return "a number"
+    if isinstance(expected, str):
+        return "a string"
+    return type(expected).__name__
+
+
+def _one_of(name: str, value: str, valid: tuple[str, ...] | None) -> None:
+    if not isinstance(value, str) or not value or (valid is not None and value not in valid):
+        allowed = f"one of {list(valid)}" if valid else "a non-empty string"
+        raise ValueError(f"config field {name!r} must be {allowed}, got {value!r}")
+
+
+def _at_least(name: str, value: int, low: int) -> None:
+    if value < low:
+        raise ValueError(f"config field {name!r} must be at least {low}, got {value}")
+
+
+def _fraction(name: str, value: float) -> None:
+    if not (math.isfinite(value) and 0.0 <= value <= 1.0):
+        raise ValueError(f"config field {name!r} must be between 0 and 1, got {value}")
+
+
+def _finite(name: str, value: float, nonnegative: bool = False, positive: bool = False) -> None:
+    if not math.isfinite(value) or (nonnegative and value < 0) or (positive and value <= 0):
+        what = "a positive" if positive else "a non-negative" if nonnegative else "a finite"
+        raise ValueError(f"config field {name!r} must be {what} finite number, got {value}")
 
 
 _PPO_8_ENVS = {"num_envs": 8, "num_steps": 128, "minibatch_size": 256, "update_epochs": 4, "anneal_lr": False}
+_PIPELINE_DISCOVERY = {
+    # what made discovery find a way home on every seed tried (docs/experiments.md)
+    "max_chunks": 8,
+    "max_depth": 8,
+    "restart_from_known": 0.8,
+    "node_specific_goal_workers": True,
+    "try_goal_at_new_nodes": True,
+    "promising_retries": 3,
+    "search_decisions": 10,
+}
 
 PROFILES: dict[str, dict[str, Any]] = {
     # seconds: CI and the smoke test
@@ -176,32 +328,59 @@ PROFILES: dict[str, dict[str, Any]] = {
         "eval_episodes": 3,
         "ppo": {"num_envs": 4, "num_steps": 64, "minibatch_size": 128, "update_epochs": 2, "anneal_lr": False},
         "ddqn": {"gamma": 0.999, "eps_decay_steps": 4},
+        "pipeline": {
+            "budget_steps": 200_000,
+            "polish_rounds": 2,
+            "practice_rounds": 1,
+            "validate_every": 1,
+            "validation_episodes": 3,
+            "ways_validated": 2,
+            "distill_stages": 2,
+            "distill_rounds": 1,
+            "distill_steps": 64,
+            "distill_final_epochs": 1,
+            "distill_own_episodes": 2,
+            "distill_buffer": 512,
+            "test_episodes": 3,
+        },
     },
-    # ~52-70 s a decision with pixels on 2 CPU cores (about 2 hours); 8-20 min with inputs="state"
+    # the pipeline on 2 CPU cores (state hierarchy, then pixel students)
     "quick": {
-        "iterations": 120,
-        "worker_steps": 8192,
-        "max_chunks": 4,
-        "node_specific_goal_workers": True,
-        "eval_episodes": 20,
-        "ppo": _PPO_8_ENVS,
-        "ddqn": {"gamma": 0.999, "eps_decay_steps": 90},
+        "iterations": 1500,
+        **_PIPELINE_DISCOVERY,
+        "ppo": {**_PPO_8_ENVS, "learning_rate": 1e-3},
+        "ddqn": {"gamma": 0.999, "eps_decay_steps": 800, "eps_end": 0.1},
     },
     # the full budget
     "paper": {
+        "iterations": 6000,
+        **_PIPELINE_DISCOVERY,
+        "worker_steps": 16384,
+        "ppo": {**_PPO_8_ENVS, "learning_rate": 1e-3},
+        "ddqn": {"gamma": 0.999, "eps_decay_steps": 3200, "eps_end": 0.1},
+        "pipeline": {"budget_steps": 60_000_000, "polish_rounds": 200, "practice_rounds": 60, "distill_stages": 5},
+    },
+    # the paper's method, measured the same way: pixel PPO workers in the hierarchy, its rewards,
+    # no masks, the DDQN's greedy sequence; 600 decisions as in the paper
+    "paper_method": {
         "iterations": 600,
-        "worker_steps": 32768,
-        "max_chunks": 4,
-        "node_specific_goal_workers": True,
-        "eval_episodes": 100,
+        "worker_steps": 8192,
+        "mask_macro_steps": False,
+        "mask_uncarried_pairs": False,
+        "plan": "greedy",
+        "goal_approach_scale": 0.0,
+        "progress_scale": 0.0,
+        "decision_cost": 0.0,
+        "restart_from_known": 0.0,
         "ppo": _PPO_8_ENVS,
         "ddqn": {"gamma": 0.999, "eps_decay_steps": 450},
+        "pipeline": {"teacher_inputs": "same", "stop_at_way_home": False, "polish_rounds": 0, "practice_rounds": 0},
     },
 }
 
 
 def profile_config(profile: str, **overrides: Any) -> HRLConfig:
-    """The `HRLConfig` of a named profile (``smoke``, ``quick``, ``paper``) with field overrides."""
+    """The `HRLConfig` of a named profile (see `PROFILES`) with field overrides merged in."""
     if profile not in PROFILES:
         raise ValueError(f"unknown profile {profile!r}; valid profiles are {sorted(PROFILES)}")
     data = deep_merge(HRLConfig().to_dict(), PROFILES[profile])
@@ -209,6 +388,7 @@ def profile_config(profile: str, **overrides: Any) -> HRLConfig:
 
 
 def deep_merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
+    """`base` with `extra`'s keys merged in, nested dicts key by key."""
     out = dict(base)
     for key, value in extra.items():
         out[key] = deep_merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value

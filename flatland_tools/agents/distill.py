@@ -34,6 +34,7 @@ import torch.nn.functional as F
 from flatland_tools.agents.buffers import obs_to_tensor
 from flatland_tools.agents.hrl import HRLConfig, HRLTrainer, Node, Worker, act_greedy, make_subtask_env
 from flatland_tools.envs.observation import Observer
+from flatland_tools.spec.layout_ranges import TRAINING
 from flatland_tools.world import RELEASE, MacroStep, WorldState
 
 
@@ -63,6 +64,9 @@ class DistillConfig:
     """Passes over the whole aggregated data set after the last round, with the learning rate
     falling linearly to 0 over them: the rounds' 2 epochs each leave the student underfit (its
     loss still falls round after round), and the last rounds' data is the most on-policy."""
+    stop_success: float = 1.0
+    """A macro-step's rounds end early once two rounds in a row, with the student acting alone,
+    had at least this fraction of successful episodes (above 1: never)."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -119,12 +123,14 @@ def distill_worker(
     generator = torch.Generator().manual_seed(dcfg.seed)
     envs = [make_subtask_env(config, macro, pool) for _ in range(dcfg.num_envs)]
     teachers_view = [Observer(env.unwrapped.world, "state") for env in envs]
-    obs = [env.reset(seed=int(rng.integers(2**31)))[0] for env in envs]
+    obs = [env.reset(seed=TRAINING.draw(rng))[0] for env in envs]
     data = _Dataset(dcfg.buffer_size)
     optimizer = torch.optim.Adam(student.net.parameters(), lr=dcfg.learning_rate)
     history: dict[str, Any] = {"success": [], "loss": [], "env_steps": 0}
     start = time.perf_counter()
     for round_index in range(dcfg.rounds):
+        if _mastered(history["success"], dcfg, student_alone_from=1 if dcfg.beta > 0 else 0):
+            break
         beta = dcfg.beta if round_index == 0 else 0.0
         finished: list[bool] = []
         for _ in range(dcfg.steps_per_round // dcfg.num_envs):
@@ -136,7 +142,7 @@ def distill_worker(
                 obs[i], _, terminated, truncated, info = env.step(action)
                 if terminated or truncated:
                     finished.append(bool(info["is_success"]))
-                    obs[i] = env.reset(seed=int(rng.integers(2**31)))[0]
+                    obs[i] = env.reset(seed=TRAINING.draw(rng))[0]
         history["env_steps"] += (dcfg.steps_per_round // dcfg.num_envs) * dcfg.num_envs
         losses = [_fit_epoch(student.net, data, optimizer, dcfg.minibatch_size, generator) for _ in range(dcfg.epochs)]
         history["success"].append(float(np.mean(finished)) if finished else float("nan"))
@@ -151,6 +157,13 @@ def distill_worker(
             history["final_loss"].append(_fit_epoch(student.net, data, optimizer, dcfg.minibatch_size, generator))
     history["time_s"] = time.perf_counter() - start
     return history
+
+
+def _mastered(success: list[float], dcfg: DistillConfig, student_alone_from: int) -> bool:
+    """Whether the last two rounds (of those from `student_alone_from` on, where the student acted
+    alone) both reached `DistillConfig.stop_success`."""
+    alone = success[student_alone_from:]
+    return len(alone) >= 2 and all(s >= dcfg.stop_success for s in alone[-2:])
 
 
 def _fit_epoch(
@@ -206,6 +219,8 @@ def distill_trainer(
     student.reached = dict(teacher.reached)
     student.goal_paths = {h: list(t) for h, t in teacher.goal_paths.items()}
     student.plan_tallies = {p: list(t) for p, t in teacher.plan_tallies.items()}
+    student.plan_pools = {p: [s.copy() for s in states] for p, states in teacher.plan_pools.items()}
+    student.chosen_plan = teacher.chosen_plan
     student.competence = dict(teacher.competence)
     student.iteration, student.env_steps = teacher.iteration, teacher.env_steps
     if students is not None:  # the earlier distillation's labelled steps count too
@@ -215,22 +230,25 @@ def distill_trainer(
     if students is not None and dcfg.own_episodes > 0:
         own = own_start_states(students, dcfg.own_episodes, seed=2_000_000 + 10_000 * dcfg.seed)
         report["own_start_states"] = {"".join(map(str, n)): len(v) for n, v in own.items()}
-    jobs = []  # (key, student worker, teacher policy, start states, DAgger settings)
-    for macro, node in _sequence_nodes(teacher):
+    jobs: dict[str, tuple[Any, ...]] = {}  # key -> (student worker, teacher policy, start states, settings)
+    for index, (macro, node) in enumerate(_sequence_nodes(teacher)):
         key = teacher.worker_key(macro, node)
         if macro.kind == RELEASE or key not in teacher.workers:
             continue
         worker = student.worker(macro, node)
         round_config = dcfg
-        if students is not None and key in students.workers:
+        if students is not None and key in students.workers and key not in jobs:
             _continue_from(worker, students.workers[key])
             round_config = replace(dcfg, beta=0.0)
             report["continued"].append(key)
-        pool = teacher.pools.get(node)
-        if node != teacher.root and own.get(node):  # the root always starts from fresh layouts
-            pool = [*(pool or []), *own[node]]
-        jobs.append((key, worker, teacher.workers[key].policy(), pool, round_config))
-    for (key, worker, *_), history in zip(jobs, _run_jobs(config, jobs, dcfg.processes), strict=True):
+        pool = _start_states(teacher, node, index, own)
+        if key in jobs:  # the plan runs this worker twice (a loop): both places' start states
+            earlier = jobs[key][2]
+            pool = None if earlier is None or pool is None else [*earlier, *pool]
+            round_config = jobs[key][3]
+        jobs[key] = (worker, teacher.workers[key].policy(), pool, round_config)
+    ordered = [(key, *job) for key, job in jobs.items()]
+    for (key, worker, *_), history in zip(ordered, _run_jobs(config, ordered, dcfg.processes), strict=True):
         worker.steps += history["env_steps"]
         worker.success.extend(history["success"])
         worker.rewards.extend([-x for x in history["loss"]])
@@ -259,6 +277,21 @@ def own_start_states(trainer: HRLTrainer, episodes: int, seed: int) -> dict[Node
                 break
     env.close()
     return states
+
+
+def _start_states(
+    teacher: HRLTrainer, node: Node, index: int, own: dict[Node, list[WorldState]]
+) -> list[WorldState] | None:
+    """The start states of the macro-step at `index` of the teacher's sequence: fresh layouts at the
+    root, else the chained polish states at that place in the plan (`plan_pools`) if any, else the
+    node's pool; plus the students' own states at the node (`own_start_states`)."""
+    if node == teacher.root:
+        return None
+    labels = tuple(m.label for m in teacher.sequence()[:index])
+    pool = teacher.plan_pools.get(labels) or teacher.pools.get(node)
+    if own.get(node):
+        pool = [*(pool or []), *own[node]]
+    return pool
 
 
 def _sequence_nodes(teacher: HRLTrainer) -> list[tuple[MacroStep, Node]]:

@@ -20,7 +20,7 @@ import numpy as np
 
 from flatland_tools.agents.hrl import HRLConfig, Worker, act_greedy
 from flatland_tools.envs import ManagerEnv, WorkerPolicy
-from flatland_tools.world import RELEASE, MacroStep, World
+from flatland_tools.world import RELEASE, MacroStep, PhysicsError, World
 
 
 def subtask_groups(sequence: list[MacroStep]) -> list[list[int]]:
@@ -142,14 +142,18 @@ def evaluate_sequence(
         env.reset(seed=seed + ep)
         if frame_hook_factory is not None:
             env.frame_hook = frame_hook_factory(env, ep)
-        record, total, success, failed = [], 0, False, False
+        record, total, success, failed, blew_up = [], 0, False, False, False
         for g, members in enumerate(groups):
             reached[g] += 1
             taken = 0
             for i in members:
                 for attempt in range(1 + retries):
                     before = env.world.abstract_state()
-                    _, _, terminated, truncated, info = env.step(index[sequence[i]])
+                    try:
+                        _, _, terminated, truncated, info = env.step(index[sequence[i]])
+                    except PhysicsError as exc:  # the physics blew up: the episode fails there
+                        info = {"macro_success": False, "primitive_steps": 0, "physics_error": str(exc)}
+                        terminated, truncated, blew_up = False, True, True
                     taken += info["primitive_steps"]
                     record.append(
                         {
@@ -174,7 +178,7 @@ def evaluate_sequence(
             steps[g].append(taken)
             if success:
                 break
-        success = success or env.world.target_in_goal()
+        success = not blew_up and (success or env.world.target_in_goal())
         wins += success
         if success:
             totals.append(total)

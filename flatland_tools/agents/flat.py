@@ -23,11 +23,12 @@ from flatland_tools.agents.hrl import HRLConfig, StateKeyPolicy, act_greedy
 from flatland_tools.agents.networks import MLPActorCritic, WorkerNet
 from flatland_tools.agents.ppo import PPOConfig, evaluate_policy, make_vec_env, train_ppo
 from flatland_tools.envs import FrameStackImage, ToolEnv
+from flatland_tools.spec.layout_ranges import TEST
 
 FLAT_FORMAT = "flatland_tools.flat/1"
 """The ``format`` key of a flat baseline's checkpoint."""
 
-RUN_ONLY_KEYS = ("baseline", "init_from", "distill_from", "resumed_with")
+RUN_ONLY_KEYS = ("baseline", "init_from", "resumed_with")
 """Keys of a run's ``config.json`` that are not `HRLConfig` fields."""
 
 
@@ -67,7 +68,7 @@ def train_flat(config: HRLConfig, total_steps: int | None = None, eval_episodes:
     stats = train_ppo(envs, policy, ppo, steps)
     envs.close()
     episodes = eval_episodes or config.eval_episodes
-    result = evaluate_policy(probe, policy, episodes=episodes, seed=10_000)
+    result = evaluate_policy(probe, policy, episodes=episodes, seed=TEST.seed(0))
     probe.close()
     return {
         "env_steps": stats["global_step"],

@@ -28,7 +28,6 @@ there, not trained.
 
 from __future__ import annotations
 
-import copy
 import functools
 import math
 from collections.abc import Callable
@@ -53,6 +52,7 @@ from flatland_tools.agents.workers import (
     make_worker_net,
     run_worker,
 )
+from flatland_tools.spec.layout_ranges import TRAINING
 from flatland_tools.world import GOAL, RELEASE, MacroStep, World, WorldState
 
 __all__ = [  # the loop, and (re-exported) what a run is made of
@@ -101,17 +101,22 @@ class HRLTrainer(PlanFollowing):
         self._masks: dict[Node, np.ndarray] = {}
         self.last_ends: list[WorldState] = []
         self.plan_pools: dict[tuple[str, ...], list[WorldState]] = {}
-        """With `polish_chained`: plan prefix (macro-step labels) -> the latest end states of
-        chained polish runs of that prefix from fresh layouts (keyed by the place in the plan, not
-        the node: a plan with a loop visits one node twice with the tools in different places)."""
+        """Plan prefix (macro-step labels) -> the latest end states of chained polish runs of that
+        prefix from fresh layouts (keyed by the place in the plan, not the node: a plan with a loop
+        visits one node twice with the tools in different places)."""
         self.plan_tallies: dict[tuple[str, ...], list[float]] = {}
-        """With `polish_chained`: plan (macro-step labels) -> the fraction of fresh layouts each of
-        its chained polish rounds brought home, in order (see `compare_ways_home`)."""
+        """Plan (macro-step labels) -> the fraction of fresh layouts each of its chained polish
+        rounds brought home, in order (see `PlanFollowing.chained_score`)."""
+        self.chosen_plan: tuple[str, ...] | None = None
+        """The way home the latest validation measured best (labels), which `sequence` follows."""
         self.node = self.root
         self.depth = 0
         self.iteration = 0
         self.env_steps = 0
         self.rng = np.random.default_rng(config.seed)
+        self.on_ppo_update: Callable[[str, dict[str, Any], int], None] | None = None
+        """Called with (worker key, a PPO update's stats, the chunk's env steps) after every PPO update
+        of a worker (progress bars, TensorBoard); not saved in checkpoints."""
 
     def worker_key(self, macro: MacroStep, node: Node | None) -> str:
         """The key of `macro`'s worker in `workers`: its label, plus ``" @ <node bits>"`` for a
@@ -121,16 +126,12 @@ class HRLTrainer(PlanFollowing):
         return macro.label
 
     def worker(self, macro: MacroStep, node: Node | None = None) -> Worker:
-        """`macro`'s worker (for `node`, see `worker_key`), created on first use (a node-specific goal
-        worker as a copy of the most-trained worker of the same macro-step, see `warm_start_goal_workers`)."""
+        """`macro`'s worker (for `node`, see `worker_key`), created (untrained) on first use."""
         key = self.worker_key(macro, node)
         if key not in self.workers:
             env = make_subtask_env(self.config, macro, None)
             net = make_worker_net(self.config, env)
             env.close()
-            siblings = [w for w in self.workers.values() if w.macro == macro and w.steps > 0]
-            if key != macro.label and self.config.warm_start_goal_workers and siblings:
-                net.load_state_dict(max(siblings, key=lambda w: w.steps).net.state_dict())
             cfg = self.config.ppo
             optimizer = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate, eps=cfg.adam_eps)
             self.workers[key] = Worker(macro, net, optimizer)
@@ -138,14 +139,17 @@ class HRLTrainer(PlanFollowing):
 
     def train_worker(self, worker: Worker, pool: list[WorldState] | None) -> dict[str, Any]:
         cfg = self.config
-        ppo_cfg = PPOConfig(**{**cfg.ppo.to_dict(), "seed": int(self.rng.integers(2**31))})
+        ppo_cfg = PPOConfig(**{**cfg.ppo.to_dict(), "seed": TRAINING.draw(self.rng)})
         env_fn = functools.partial(make_subtask_env, cfg, worker.macro, pool)  # picklable, for OverlappedPPO
+        key = next(k for k, w in self.workers.items() if w is worker) if worker in self.workers.values() else ""
+        hook = self.on_ppo_update
+        callback = None if hook is None else lambda update: hook(key, update, cfg.worker_steps)
         if cfg.overlap_worker_rollouts:
             with OverlappedPPO(env_fn, worker.policy(), ppo_cfg, optimizer=worker.optimizer) as ppo:
-                stats = ppo.learn(cfg.worker_steps)
+                stats = ppo.learn(cfg.worker_steps, callback=callback)
         else:
             envs = make_vec_env(env_fn, cfg.ppo.num_envs)
-            stats = train_ppo(envs, worker.policy(), ppo_cfg, cfg.worker_steps, optimizer=worker.optimizer)
+            stats = train_ppo(envs, worker.policy(), ppo_cfg, cfg.worker_steps, callback, optimizer=worker.optimizer)
             envs.close()
         worker.steps += stats["global_step"]
         self.env_steps += stats["global_step"]
@@ -210,8 +214,6 @@ class HRLTrainer(PlanFollowing):
         if runs is None:
             if self._already_done(macro, pool):
                 runs = self._run(worker, macro, pool, in_turn)
-            elif practice and worker is not None and cfg.practice_check_runs > 0:
-                runs = self._practise_checked(self.worker_key(macro, self.node), pool, training_pool, in_turn)
             else:
                 runs = self._train_and_run(self.worker(macro, self.node), pool, training_pool, in_turn)
         successes = [r for r in runs if r[0]]
@@ -248,7 +250,9 @@ class HRLTrainer(PlanFollowing):
             self.reached[(self.node, action)] = (next_node, rate)
         elif (self.node, action) in self.reached:  # keep where it led, note how reliable it is now
             self.reached[(self.node, action)] = (self.reached[(self.node, action)][0], rate)
-        self.manager.observe(
+        q_values = self.manager.q_values(obs)
+        q_allowed = q_values[torch.as_tensor(self.allowed(self.node))]
+        update = self.manager.observe(
             obs, action, reward, np.asarray(next_node, np.float32), goal, max(1, round(steps)), self.allowed(next_node)
         )
         self.iteration += 1
@@ -265,6 +269,9 @@ class HRLTrainer(PlanFollowing):
             "novel_states": len(self.novelty),
             "epsilon": self.manager.epsilon(),
             "goal": goal,
+            "td_loss": math.nan if update is None else update["loss"],
+            "q_chosen": float(q_values[action]),
+            "q_max": float(q_allowed.max()),
         }
         self.node = next_node
         if goal or self.depth >= (cfg.max_depth if max_depth is None else max_depth):
@@ -275,32 +282,9 @@ class HRLTrainer(PlanFollowing):
         self, worker: Worker | None, macro: MacroStep, pool: list[WorldState] | None, in_turn: bool = False
     ) -> list[tuple]:
         """`run_worker` k times from `pool` (drawn, or `in_turn`), counting the env steps."""
-        runs = run_worker(self.config, worker, macro, pool, seed=int(self.rng.integers(2**31)), in_turn=in_turn)
+        runs = run_worker(self.config, worker, macro, pool, seed=TRAINING.draw(self.rng), in_turn=in_turn)
         self.env_steps += sum(r[1] for r in runs)
         return runs
-
-    def _practise_checked(
-        self, key: str, pool: list[WorldState] | None, train_from: list[WorldState] | None, in_turn: bool
-    ) -> list[tuple]:
-        """`_train_and_run` for the worker `workers[key]`'s practice, undone if it leaves the worker
-        succeeding less often from the same `practice_check_runs` of its training start states
-        (see `HRLConfig.practice_check_runs`)."""
-        worker = self.workers[key]
-        seed = int(self.rng.integers(2**31))
-        before, saved = self._check_rate(worker, train_from, seed), copy.deepcopy(worker)
-        runs = self._train_and_run(worker, pool, train_from, in_turn)
-        if self._check_rate(worker, train_from, seed) < before:
-            self.workers[key] = saved
-            runs = self._run(saved, saved.macro, pool, in_turn)
-        return runs
-
-    def _check_rate(self, worker: Worker, starts: list[WorldState] | None, seed: int) -> float:
-        """Greedy success rate of `worker` from `practice_check_runs` start states of `starts` in
-        turn (fresh layouts if None), with env seeds from `seed`; its env steps count."""
-        n = self.config.practice_check_runs if not starts else min(self.config.practice_check_runs, len(starts))
-        runs = run_worker(self.config, worker, worker.macro, starts, seed=seed, in_turn=True, runs=n)
-        self.env_steps += sum(r[1] for r in runs)
-        return float(np.mean([r[0] for r in runs]))
 
     def _train_and_run(
         self,

@@ -7,7 +7,6 @@ loop itself.
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Callable
 from typing import Any
 
@@ -16,7 +15,7 @@ import torch
 
 from flatland_tools.agents.config import HRLConfig
 from flatland_tools.agents.ddqn import DDQNAgent
-from flatland_tools.agents.planning import Node, best_history, most_reliable_path
+from flatland_tools.agents.planning import Node, best_history
 from flatland_tools.agents.workers import Worker
 from flatland_tools.world import GOAL, MacroStep, WorldState
 
@@ -40,6 +39,7 @@ class PlanFollowing:
     goal_paths: dict[tuple[str, ...], list[int]]
     plan_pools: dict[tuple[str, ...], list[WorldState]]
     plan_tallies: dict[tuple[str, ...], list[float]]
+    chosen_plan: tuple[str, ...] | None
     last_ends: list[WorldState]
     workers: dict[str, Worker]
     worker_key: Callable[[MacroStep, Node | None], str]
@@ -77,79 +77,81 @@ class PlanFollowing:
     def planned_sequence(self, explore: bool = False) -> list[MacroStep] | None:
         """The sequence to follow from the root to the goal, or None if no goal was reached.
 
-        With `replay_goal_history`: `goal_history`, the sequence of macro-steps after which the
-        drag worked most often from a fresh layout; with `compare_ways_home` as well, the way home
-        (`ways_home`) that brought the target home most often in its latest chained polish rounds
-        (`explore`, as polish asks: the best optimistic `chained_score`, so untried ways get
-        their turn). Otherwise the most reliable path through the transitions
-        the workers achieved (`reached`; cost ``-log(success rate)`` per macro-step). Abstract
-        states are not Markov: two paths into one node can leave the tools in places that suit
-        the next macro-step differently (seed 3 found its goal through one path, the shortest
-        plan came in through another, and from there neither the drag worker nor the scripted
-        oracle could drag: 0 of 10), so replaying what worked keeps the plan's start states
-        the ones its workers succeeded from."""
+        With ``plan="greedy"``: the DDQN's greedy sequence. With ``plan="ways_home"``: a way home
+        (`ways_home`): with `explore` (polish's choice of the way to run next) the best optimistic
+        `chained_score`, so that untried ways get their turn; otherwise the way the latest
+        validation chose (`chosen_plan`), else the best measured `chained_score`, else
+        `goal_history`. Abstract states are not Markov: two paths into one node can leave the
+        tools in places that suit the next macro-step differently, so a plan replays what worked
+        (a history of macro-steps) rather than a path through the abstract transitions.
+        """
+        if self.config.plan == "greedy":
+            return self.greedy_sequence()
         by_label = {m.label: m for m in self.macro_steps}
-        if self.config.replay_goal_history and self.config.compare_ways_home and self.plan_tallies:
+        if self.chosen_plan is not None and not explore:
+            return [by_label[label] for label in self.chosen_plan]
+        if self.plan_tallies:
             # ties go to the way found first (`max` keeps the first maximum)
             best = max(self.ways_home(), key=lambda plan: self.chained_score(plan, optimistic=explore))
             return [by_label[label] for label in best]
-        if self.config.replay_goal_history and self.goal_history:
+        if self.goal_history:
             return [by_label[label] for label in self.goal_history]
-        path = most_reliable_path(self.reached, self.root)
-        return None if path is None else [self.macro_steps[a] for a in path]
+        return None
+
+    def candidate_ways(self, count: int) -> list[tuple[str, ...]]:
+        """Up to `count` ways home to validate: those with the best measured `chained_score` first
+        (a way never run chained scores last), in the order found on ties."""
+        ways = self.ways_home() if self.plan_tallies else ([self.goal_history] if self.goal_history else [])
+        ranked = sorted(ways, key=lambda plan: -self.chained_score(plan, optimistic=False))
+        return ranked[: max(0, count)]
 
     def sequence(self) -> list[MacroStep]:
         """The sequence to run: the planned one if a goal was reached, else the manager's greedy one."""
         return self.planned_sequence() or self.greedy_sequence()
 
-    def polish(self, rounds: int, callback: Callable[[dict[str, Any]], None] | None = None) -> None:
-        """Follow the planned sequence from the root `rounds` times with forced decisions: every
-        worker along it practises there (at least one training chunk; with `polish_practice` off,
-        only those that fail there), and the end states of the plan's own path join each node's
-        start states. With `polish_chained`, each macro-step is run from the end states the one
-        before reached in this round (fresh layouts at the root), each in turn, not from its node's
-        pool, and a worker that fails there trains from `plan_pools`: the latest `pool_size` such
-        chained states at its place in the plan, gathered over rounds from fresh layouts, so their
-        variety does not drift away along the chain as pools fed from pools do. Each chained
-        round's fraction of layouts brought home is added to `plan_tallies`; after a round below
-        `success_threshold`, `search_decisions` of the manager's own decisions follow (with
-        `search_keeps_plan_workers`, the round's workers are put back as they were after them)."""
+    def polish(
+        self, rounds: int, callback: Callable[[dict[str, Any]], None] | None = None, practice: bool = False
+    ) -> list[float]:
+        """Follow the plan (``planned_sequence(explore=True)``) from the root `rounds` times with
+        forced decisions, chained: each macro-step runs from the end states the one before reached
+        in this round (k fresh training layouts at the root), each in turn. A worker that fails
+        there (or, with `practice`, every worker along the plan) trains from `plan_pools`: the
+        latest `pool_size` chained states at its place in the plan, gathered over rounds from fresh
+        layouts, so their variety does not drift away along the chain as pools fed from pools do.
+        Each round's fraction of layouts brought home joins `plan_tallies`; after a round below
+        `success_threshold`, `search_decisions` of the manager's own decisions follow. Returns the
+        rounds' fractions."""
         cfg = self.config
+        homes = []
         for _ in range(rounds):
             plan = self.planned_sequence(explore=True)
             if plan is None:
-                return
-            ran: list[str] = []  # the worker keys the round ran
-            home = self._follow_once(plan, callback, ran)
-            if cfg.polish_chained:
-                self.plan_tallies.setdefault(tuple(m.label for m in plan), []).append(home)
-                if home < cfg.success_threshold and cfg.search_decisions > 0:
-                    kept = ran if cfg.search_keeps_plan_workers else []
-                    self._search(cfg.search_decisions, kept, callback)
+                break
+            home = self._follow_once(plan, callback, practice)
+            homes.append(home)
+            self.plan_tallies.setdefault(tuple(m.label for m in plan), []).append(home)
+            if home < cfg.success_threshold and cfg.search_decisions > 0:
+                self._search(cfg.search_decisions, callback)
             self.node, self.depth = self.root, 0
+        return homes
 
-    def _search(self, decisions: int, kept: list[str], callback: Callable[[dict[str, Any]], None] | None) -> None:
-        """`decisions` of the manager's own decisions from an episode start; the workers under the
-        keys `kept` are saved before (network, optimizer and record) and put back after."""
-        saved = {key: copy.deepcopy(self.workers[key]) for key in kept if key in self.workers}
+    def _search(self, decisions: int, callback: Callable[[dict[str, Any]], None] | None) -> None:
+        """`decisions` of the manager's own decisions from an episode start."""
         self.node, self.depth = self._episode_start(), 0
         for _ in range(decisions):
             metrics = self.step()
             if callback is not None:
                 callback(metrics)
-        self.workers.update(saved)
 
     def _follow_once(
-        self, plan: list[MacroStep], callback: Callable[[dict[str, Any]], None] | None, ran: list[str]
+        self, plan: list[MacroStep], callback: Callable[[dict[str, Any]], None] | None, practice: bool
     ) -> float:
-        """One polish round along `plan` from the root (see `polish`); returns the fraction of its
-        layouts brought home, the product of the step success rates (0 if the plan broke off), and
-        appends the key of each worker it ran to `ran`."""
+        """One chained polish round along `plan` from the root (see `polish`); returns the fraction
+        of its layouts brought home, the product of the step success rates (0 if the plan broke off)."""
         self.node, self.depth = self.root, 0
-        chain: list[WorldState] | None = None  # with polish_chained: this round's own end states
+        chain: list[WorldState] | None = None  # this round's own end states (None: fresh layouts)
         home = 1.0
         for index, macro in enumerate(plan):
-            ran.append(self.worker_key(macro, self.node))
             train_from = None
             if chain is not None:
                 kept = self.plan_pools.setdefault(tuple(m.label for m in plan[:index]), [])
@@ -159,12 +161,12 @@ class PlanFollowing:
             # the plan may be longer than a manager episode (a replayed history spans restarts)
             metrics = self.step(
                 action=self.macro_steps.index(macro),
-                practice=self.config.polish_practice,
+                practice=practice,
                 max_depth=len(plan),
                 starts=chain,
                 train_from=train_from,
             )
-            chain = list(self.last_ends) if self.config.polish_chained else None
+            chain = list(self.last_ends)
             if callback is not None:
                 callback(metrics)
             home *= metrics["worker_success"]

@@ -6,6 +6,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import torch
 
@@ -14,11 +15,38 @@ from flatland_tools.agents.config import HRLConfig
 from flatland_tools.agents.networks import MLPActorCritic, WorkerNet
 from flatland_tools.agents.planning import Node
 from flatland_tools.envs import FrameStackImage, SubtaskEnv
-from flatland_tools.world import MacroStep, World, WorldState
+from flatland_tools.world import MacroStep, PhysicsError, World, WorldState
+
+
+class EndOnPhysicsError(gym.Wrapper):
+    """A training env whose physics blows up (`PhysicsError`: a body thrown or pushed through a
+    wall) ends the episode as a truncated failure instead of ending the run; the next call must be
+    ``reset``. ``info["physics_error"]`` holds the message."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self._last: tuple[Any, dict[str, Any]] | None = None
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(**kwargs)
+        self._last = (obs, info)
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        try:
+            obs, reward, terminated, truncated, info = self.env.step(action)
+        except PhysicsError as exc:
+            if self._last is None:
+                raise
+            obs, info = self._last
+            return obs, 0.0, False, True, {**info, "is_success": False, "physics_error": str(exc)}
+        self._last = (obs, info)
+        return obs, reward, terminated, truncated, info
 
 
 def make_subtask_env(config: HRLConfig, macro: MacroStep, pool: list[WorldState] | None) -> Any:
-    """The worker's environment: `SubtaskEnv` (+ frame stack for images)."""
+    """The worker's environment: `SubtaskEnv` (+ frame stack for images), a blown-up episode ending
+    as a failure (`EndOnPhysicsError`)."""
     env = SubtaskEnv(
         scene=config.scene,
         backend=config.backend,
@@ -28,16 +56,16 @@ def make_subtask_env(config: HRLConfig, macro: MacroStep, pool: list[WorldState]
         max_steps=config.worker_max_steps,
         approach_scale=config.goal_approach_scale,
     )
+    env = EndOnPhysicsError(env)
     return FrameStackImage(env, config.frame_stack) if config.inputs != "state" else env
 
 
 def make_worker_net(config: HRLConfig, env: Any) -> torch.nn.Module:
     """The paper's network for pixels (vision or vision+proprio); an MLP for the ``state`` input."""
-    log_std = config.worker_log_std_init
     if config.inputs == "state":
         obs_dim = env.observation_space["state"].shape[0]
-        return MLPActorCritic(obs_dim, env.action_space.shape[0], hidden=128, log_std_init=log_std)
-    return WorkerNet.from_spaces(env.observation_space, env.action_space, log_std_init=log_std)
+        return MLPActorCritic(obs_dim, env.action_space.shape[0], hidden=128)
+    return WorkerNet.from_spaces(env.observation_space, env.action_space)
 
 
 class StateKeyPolicy(torch.nn.Module):

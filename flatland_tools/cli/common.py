@@ -10,16 +10,18 @@ from typing import Any, NoReturn
 
 BACKENDS = ("pymunk", "pybullet")
 INPUTS = ("vision+proprio", "vision", "state")
-PROFILES = ("smoke", "quick", "paper")
+PROFILES = ("smoke", "quick", "paper", "paper_method")
 DEFAULTS = {"backend": "pymunk", "inputs": "vision+proprio", "scene": "paper_t_tool", "seed": 0, "profile": "quick"}
 """Defaults of the flags that default to None, so that an explicitly passed value can be told apart."""
 SETTINGS = ("backend", "inputs", "scene", "seed")
-"""Run settings a flag sets; with --resume or --init-from, an explicit one is checked or applied."""
+"""Run settings a flag sets (and ``--config`` may set too); with --resume, an explicit one is checked."""
+MAX_CONFIG_BYTES = 1_000_000
 
 
 def fail(message: str) -> NoReturn:
-    """Print ``error: message`` to stderr and exit with code 2."""
-    print(f"error: {message}", file=sys.stderr)
+    """Print ``error: message`` (one line, at most 500 characters) to stderr and exit with code 2."""
+    text = " ".join(str(message).split())
+    print(f"error: {text[:500]}", file=sys.stderr)
     raise SystemExit(2)
 
 
@@ -33,39 +35,59 @@ def setting(args: argparse.Namespace, name: str) -> Any:
     return DEFAULTS[name] if value is None else value
 
 
-def default_out(args: argparse.Namespace) -> Path:
-    inputs = setting(args, "inputs").replace("+", "_")
-    return Path("runs") / f"{setting(args, 'profile')}-{inputs}-s{setting(args, 'seed')}"
+def default_out(args: argparse.Namespace, config: Any | None = None) -> Path:
+    """``runs/<profile>-<inputs>-s<seed>`` (the config's inputs and seed, if given)."""
+    inputs = (config.inputs if config is not None else setting(args, "inputs")).replace("+", "_")
+    seed = config.seed if config is not None else setting(args, "seed")
+    return Path("runs") / f"{setting(args, 'profile')}-{inputs}-s{seed}"
 
 
 def config_overrides(args: argparse.Namespace) -> dict[str, Any]:
-    """The JSON object of --config (empty without it); exit 2 if it is missing or not valid JSON."""
+    """The JSON object of --config (empty without it); exit 2 naming the file if it is missing,
+    too large, not UTF-8 or not a JSON object."""
     if args.config is None:
         return {}
-    if not args.config.is_file():
-        fail(f"--config {args.config} does not exist")
+    path: Path = args.config
+    if not path.is_file():
+        fail(f"--config {path} does not exist")
+    if path.stat().st_size > MAX_CONFIG_BYTES:
+        fail(f"--config {path} is larger than {MAX_CONFIG_BYTES} bytes; a config file holds a few fields")
     try:
-        overrides = json.loads(args.config.read_text())
-    except json.JSONDecodeError as exc:
-        fail(f"--config {args.config} is not valid JSON: {exc}")
+        overrides = json.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError:
+        fail(f"--config {path} is not UTF-8 text")
+    except (json.JSONDecodeError, RecursionError, ValueError) as exc:
+        fail(f"--config {path} is not valid JSON: {str(exc)[:200]}")
     if not isinstance(overrides, dict):
-        fail(f"--config {args.config} must hold a JSON object of HRLConfig fields, not {type(overrides).__name__}")
+        fail(f"--config {path} must hold a JSON object of config fields, not {type(overrides).__name__}")
     return overrides
 
 
 def flag_overrides(args: argparse.Namespace, settings: dict[str, Any]) -> dict[str, Any]:
-    out = {**settings, "torch_threads": args.threads}
-    if args.iterations is not None:
-        out["iterations"] = args.iterations
+    """Config fields the flags set: the explicit `settings` and ``--budget``."""
+    out: dict[str, Any] = dict(settings)
+    if args.budget is not None:
+        out["pipeline"] = {"budget_steps": args.budget}
     return out
 
 
 def resolve_config(args: argparse.Namespace) -> Any:
-    """A new run's `HRLConfig`: the profile, then --config, then the flags (defaults filled in)."""
-    from flatland_tools.agents.hrl import profile_config
+    """A new run's `HRLConfig`: the profile's, then --config's fields, then the flags; exit 2 naming
+    the field on an unknown field or a value out of range."""
+    from flatland_tools.agents.config import deep_merge, profile_config
 
-    settings = {k: setting(args, k) for k in SETTINGS}
+    overrides = deep_merge(config_overrides(args), flag_overrides(args, explicit_settings(args)))
     try:
-        return profile_config(setting(args, "profile"), **config_overrides(args), **flag_overrides(args, settings))
+        return profile_config(setting(args, "profile"), **overrides)
     except (TypeError, ValueError) as exc:
-        fail(str(exc))
+        fail(f"{'--config ' + str(args.config) + ': ' if args.config else ''}{exc}")
+
+
+def check_scene(scene: str) -> None:
+    """Exit 2 with the spec's message unless `scene` names a preset or a valid scene file."""
+    from flatland_tools.spec import resolve_scene
+
+    try:
+        resolve_scene(scene)
+    except (ValueError, TypeError, KeyError, OSError) as exc:
+        fail(f"scene {scene!r}: {exc}")

@@ -1,14 +1,14 @@
-"""``flatland-train``: pick where the trainer comes from, run the manager's decisions (and
-``--polish``), write metrics, checkpoints, the sequence and the summary, then evaluate."""
+"""``flatland-train``: build or resume the run, then let the pipeline (`agents/pipeline.py`) run
+its stages, writing metrics, checkpoints, the stage record, the sequence and the summary."""
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from flatland_tools.cli.common import default_out
-from flatland_tools.cli.run_sources import distill_from_run, init_from_run, new_run, resume_run, train_flat_baseline
+from flatland_tools.cli.run_sources import init_from_run, new_run, resume_run, train_flat_baseline
 from flatland_tools.cli.train_args import check_flags, train_parser
 
 
@@ -20,105 +20,96 @@ def train_main(argv: list[str] | None = None) -> None:
 
     from flatland_tools import runs
 
-    torch.set_num_threads(max(1, args.threads))
+    torch.set_num_threads(1)
     if args.baseline == "flat":
-        train_flat_baseline(args, args.out or default_out(args), runs)
+        train_flat_baseline(args, runs)
         return
-    if args.distill_from is not None:
-        trainer, out = distill_from_run(args, runs)
-    elif args.resume:
-        trainer, out = resume_run(args, runs)
+    if args.resume:
+        config, trainer, out = resume_run(args, runs)
     elif args.init_from is not None:
-        trainer, out = init_from_run(args, runs)
+        config, trainer, out = init_from_run(args, runs)
     else:
-        trainer, out = new_run(args, runs)
-    run_training(trainer, trainer.config, out, args, runs)
-    if not args.no_eval:
-        evaluate_and_report(trainer, out, runs)
+        config, trainer, out = new_run(args, runs)
+    torch.set_num_threads(max(1, config.torch_threads))
+    run_pipeline(config, trainer, out, args.resume, runs)
 
 
-def wall_so_far(out: Path, runs: Any) -> float:
-    """Seconds a resumed run had trained: its last kept metrics row (a killed run has no summary yet)."""
-    rows = runs.read_metrics(out)
-    last = float(rows[-1]["wall_s"]) if rows else 0.0
-    done = float(runs.read_json(out / runs.SUMMARY)["wall_s"]) if (out / runs.SUMMARY).exists() else 0.0
-    return max(last, done)
-
-
-def run_training(trainer: Any, config: Any, out: Path, args: Any, runs: Any) -> None:
+def run_pipeline(config: Any, trainer: Any, out: Path, resumed: bool, runs: Any) -> None:
+    """Every stage from the one the run is at, with a progress bar of manager decisions; Ctrl-C saves
+    and exits 130 (``--resume`` goes on)."""
     from tqdm import tqdm
 
-    from flatland_tools.agents.checkpoint import trainer_state_dict as state_dict
+    from flatland_tools.agents.pipeline import Pipeline
 
     log = runs.MetricsLog(out)
-    if args.resume:
+    if resumed:
         log.truncate_after(trainer.iteration)
-    start = time.perf_counter()
-    wall_before = wall_so_far(out, runs) if args.resume else 0.0
-    rates: dict[str, float] = {}
-    bar = tqdm(total=config.iterations, initial=trainer.iteration, desc="manager", unit="decision", dynamic_ncols=True)
+    bar = tqdm(initial=trainer.iteration, desc="decisions", unit="decision", dynamic_ncols=True, mininterval=1)
+    inner = tqdm(desc="worker", unit="step", position=1, leave=False, dynamic_ncols=True, mininterval=1)
+    pipeline = Pipeline(out, config, record=lambda m: None, log=bar.write)
+    start, wall_before = time.perf_counter(), sum(pipeline.stage_log.wall_s.values())
 
     def record(metrics: dict[str, Any]) -> None:
         metrics["wall_s"] = round(wall_before + time.perf_counter() - start, 2)
         log.write(metrics)
-        rates[metrics["macro_step"]] = metrics["worker_success"]
-        best = sorted(rates.items(), key=lambda kv: -kv[1])[:3]
-        bar.set_postfix_str(" ".join(f"{k}:{v:.0%}" for k, v in best) + f" steps={trainer.env_steps}")
+        bar.set_description(pipeline.stage_log.stage)
+        success = metrics["worker_success"]
+        bar.set_postfix_str(f"{metrics['macro_step']}: {success:.0%} steps={metrics['env_steps']}")
         bar.update(1)
-        if trainer.iteration % max(1, args.checkpoint_every) == 0 or trainer.iteration == config.iterations:
-            runs.save_checkpoint(out, state_dict(trainer))
 
+    def ppo_update(worker: str, update: dict[str, Any], chunk_steps: int) -> None:
+        if update["update"] == 1:
+            inner.reset(total=chunk_steps)
+            inner.set_description(f"PPO {worker}")
+        inner.update(update["global_step"] - inner.n)
+        inner.set_postfix_str(f"{update['steps_per_second']:.0f} steps/s")
+        log.write_worker_update(worker, update, trainer.env_steps + update["global_step"])
+
+    pipeline.record = record
+    pipeline.on_ppo_update = ppo_update
     try:
-        while trainer.iteration < config.iterations:
-            metrics = trainer.step()
-            record(metrics)
-            if args.stop_at_goal and metrics["goal"]:
-                print(f"\nfirst goal at decision {trainer.iteration}; stopping (--stop-at-goal)")
-                break
-        if args.polish:
-            trainer.polish(args.polish, record)
-            runs.save_checkpoint(out, state_dict(trainer))
+        trainer = pipeline.run(trainer)
     except KeyboardInterrupt:
-        runs.save_checkpoint(out, state_dict(trainer))
-        print(f"\ninterrupted: checkpoint saved at iteration {trainer.iteration}; resume with --resume")
+        pipeline.save()
+        inner.close()
+        bar.close()
+        print(f"interrupted in stage {pipeline.stage_log.stage}: resume with --resume --out {out}", file=sys.stderr)
         raise SystemExit(130) from None
     finally:
+        inner.close()
         bar.close()
         log.close()
+    write_outcome(trainer, pipeline, out, runs)
+
+
+def write_outcome(trainer: Any, pipeline: Any, out: Path, runs: Any) -> None:
+    """``sequence.json`` and ``summary.json`` of a finished run, and its result on the test layouts."""
     sequence = [m.label for m in trainer.sequence()]
-    planned = trainer.planned_sequence()
     runs.write_json(
         out / runs.SEQUENCE,
         {
             "sequence": sequence,
             "manager_greedy": [m.label for m in trainer.greedy_sequence()],
-            "planned": [m.label for m in planned] if planned else None,
-            "ways_home": [  # with chained polish: the fraction of layouts each round brought home
-                {"plan": list(plan), "chained_home": rounds} for plan, rounds in trainer.plan_tallies.items()
-            ],
+            "ways_home": [{"plan": list(p), "chained_home": r} for p, r in trainer.plan_tallies.items()],
         },
     )
+    stages = pipeline.stage_log
+    result = stages.finished.get("evaluate", {})
     runs.write_json(
         out / runs.SUMMARY,
         {
             "iterations": trainer.iteration,
             "env_steps": trainer.env_steps,
-            "wall_s": round(wall_before + time.perf_counter() - start, 2),
+            "wall_s": round(sum(stages.wall_s.values()), 2),
+            "wall_s_per_stage": stages.wall_s,
             "novel_states": len(trainer.novelty),
             "sequence": sequence,
+            "test_success": result.get("test_success"),
+            "greedy_test_success": result.get("greedy_test_success"),
             "workers": {k: {"steps": w.steps, "success": w.success[-1:]} for k, w in trainer.workers.items()},
         },
     )
-    print(f"learned sequence: {' | '.join(sequence)}")
-
-
-def evaluate_and_report(trainer: Any, out: Path, runs: Any) -> None:
-    from flatland_tools.agents.evaluate import LearnedWorker, evaluate_sequence
-
-    sequence = trainer.sequence()
-    worker = LearnedWorker(trainer.workers, trainer.config.frame_stack, trainer.worker_key)
-    result = evaluate_sequence(trainer.config, sequence, worker, trainer.config.eval_episodes, seed=10_000)
-    runs.write_json(out / "eval.json", result.to_dict())
-    print(f"evaluation over {result.episodes} episodes: overall success {result.overall_success:.0%}")
-    for label, rate in zip(result.sequence, result.subtask_success, strict=True):
-        print(f"  {label:28s} {rate:.0%}")
+    print(f"sequence: {' | '.join(sequence)}")
+    success, minutes = result.get("test_success"), sum(stages.wall_s.values()) / 60
+    if success is not None:
+        print(f"success on {pipeline.config.pipeline.test_episodes} test layouts: {success:.0%} ({minutes:.1f} min)")

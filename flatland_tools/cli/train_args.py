@@ -1,4 +1,4 @@
-"""``flatland-train``'s argument parser and the checks of flag combinations."""
+"""``flatland-train``'s argument parser: the flags a user needs; everything else is a config field."""
 
 from __future__ import annotations
 
@@ -8,147 +8,79 @@ from pathlib import Path
 from flatland_tools.cli.common import BACKENDS, INPUTS, PROFILES, fail
 
 
+def parse_steps(text: str) -> int:
+    """``12000000``, ``12M`` or ``500k`` -> env steps; argparse error otherwise."""
+    scale = {"k": 1_000, "m": 1_000_000}.get(text[-1:].lower(), 1)
+    digits = text[:-1] if scale > 1 else text
+    try:
+        value = float(digits) * scale
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected env steps such as 12000000, 12M or 500k, got {text!r}") from None
+    if not value >= 1 or value > 1e12:
+        raise argparse.ArgumentTypeError(f"must be between 1 and 1e12 env steps, got {text!r}")
+    return int(value)
+
+
 def train_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="flatland-train",
         description=(
-            "Train the hierarchical agent (DDQN manager + PPO workers) and write a run directory. "
-            "--resume continues the run in --out; --init-from RUN_DIR starts a new run (fine-tuning, "
-            "e.g. on another --backend) from RUN_DIR's manager, novelty counts and worker networks."
+            "Teach an agent to build a tool and use it, unattended: the hierarchy with state workers "
+            "(discovery, then polish and practice along the best way home, chosen on validation "
+            "layouts), pixel students distilled from it, and an evaluation on the test layouts. "
+            "--resume continues a run from the stage where it stopped. Every other number is a "
+            "config field (see flatland_tools/agents/config.py): pass them with --config FILE."
         ),
     )
-    src = "; with --init-from: the source run's"
-    p.add_argument("--backend", choices=BACKENDS, default=None, help=f"physics engine (default pymunk{src})")
-    p.add_argument("--inputs", choices=INPUTS, default=None, help=f"worker observations (default vision+proprio{src})")
+    p.add_argument("--scene", default=None, help="preset name or .json/.toml scene file (default paper_t_tool)")
+    p.add_argument("--backend", choices=BACKENDS, default=None, help="physics engine (default pymunk)")
+    p.add_argument(
+        "--inputs", choices=INPUTS, default=None, help="the final agent's observations (default vision+proprio)"
+    )
     p.add_argument("--profile", choices=PROFILES, default=None, help="budget preset (default quick)")
-    p.add_argument("--scene", default=None, help=f"preset name or .json/.toml scene file (default paper_t_tool{src})")
-    p.add_argument("--seed", type=int, default=None, help="default 0 (with --init-from: the source run's)")
+    p.add_argument("--seed", type=int, default=None, help="seed of every generator of the run (default 0)")
     p.add_argument("--out", type=Path, default=None, help="run directory (default runs/<profile>-<inputs>-s<seed>)")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from where it stopped")
+    p.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help='JSON file of config fields, e.g. {"pipeline": {"polish_rounds": 30}} (with --resume: merged in)',
+    )
+    p.add_argument(
+        "--budget",
+        type=parse_steps,
+        default=None,
+        metavar="STEPS",
+        help="env steps the hierarchy's stages may use in all, e.g. 12M (default: the profile's)",
+    )
     p.add_argument(
         "--init-from",
         type=Path,
         default=None,
         metavar="RUN_DIR",
         help=(
-            "start a new run from RUN_DIR's checkpoint: its config with this command's --backend, "
-            "--profile, --config, --seed and --iterations applied; manager (epsilon stays decayed), "
-            "novelty counts and worker networks carried over; start states, edges and competence "
-            "re-measured. --scene/--inputs, if given, must match RUN_DIR's (default --out "
-            "runs/<RUN_DIR name>-ft-<backend>)"
-        ),
-    )
-    p.add_argument(
-        "--distill-from",
-        type=Path,
-        default=None,
-        metavar="RUN_DIR",
-        help=(
-            "start a new pixel run (--inputs vision+proprio or vision) from RUN_DIR, a run trained with "
-            "--inputs state: its manager is carried over and each worker of its sequence is "
-            "distilled into the paper's pixel network by DAgger (see agents/distill.py); with "
-            "--init-from PIXEL_RUN (an earlier distilled run), its workers are the starting students "
-            "and DAgger goes on from them"
-        ),
-    )
-    p.add_argument("--distill-rounds", type=int, default=5, help="DAgger rounds per worker (with --distill-from)")
-    p.add_argument(
-        "--distill-steps", type=int, default=2048, help="env steps labelled per DAgger round (with --distill-from)"
-    )
-    p.add_argument(
-        "--distill-buffer",
-        type=int,
-        default=24_000,
-        metavar="SAMPLES",
-        help=(
-            "with --distill-from: labelled samples kept per macro-step, oldest dropped first "
-            "(about 85 KB each for 4 stacked 84x84 frames, so 24,000 take about 2 GB per process)"
-        ),
-    )
-    p.add_argument(
-        "--distill-final-epochs",
-        type=int,
-        default=0,
-        metavar="EPOCHS",
-        help=(
-            "with --distill-from: passes over all labelled data after the last DAgger round, the learning "
-            "rate falling linearly to 0 over them"
-        ),
-    )
-    p.add_argument(
-        "--distill-processes",
-        type=int,
-        default=1,
-        help="macro-steps distilled at once, one process each (with --distill-from; 2 uses both cores here)",
-    )
-    p.add_argument(
-        "--distill-own-starts",
-        type=int,
-        default=0,
-        metavar="EPISODES",
-        help=(
-            "with --distill-from and --init-from: run the earlier students' sequence on EPISODES fresh layouts and "
-            "add the states they reach at each node to the teacher's start states there"
-        ),
-    )
-    p.add_argument(
-        "--config",
-        type=Path,
-        default=None,
-        help="JSON file of HRLConfig overrides (with --resume: merged into the run's)",
-    )
-    p.add_argument("--iterations", type=int, default=None, help="manager decisions (overrides the profile)")
-    p.add_argument("--checkpoint-every", type=int, default=1, help="manager decisions between checkpoints")
-    p.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on 2 shared cores)")
-    p.add_argument("--no-eval", action="store_true", help="skip the evaluation at the end")
-    p.add_argument(
-        "--stop-at-goal",
-        action="store_true",
-        help="end the manager's decisions at the first one that brings the target home (then --polish, if given)",
-    )
-    p.add_argument(
-        "--polish",
-        type=int,
-        default=0,
-        metavar="ROUNDS",
-        help=(
-            "after the decisions, follow the plan through the discovered transitions ROUNDS times, "
-            "training the workers that fail along it (forced decisions, logged like the others)"
+            "start a new run from RUN_DIR's hierarchy (e.g. on another --backend): its manager, novelty "
+            "counts, workers and ways home carried over, everything measured anew"
         ),
     )
     p.add_argument(
         "--baseline",
         choices=("flat",),
         default=None,
-        help="train the flat PPO baseline on the whole task instead, with the profile's env-step budget",
+        help="train the flat PPO baseline on the whole task instead, with --budget env steps",
     )
     return p
 
 
 def check_flags(args: argparse.Namespace) -> None:
     """Exit 2 on flag combinations that make no sense, before anything is read or written."""
-    if args.distill_from is not None and (args.resume or args.baseline is not None):
-        fail("--distill-from starts a new run; it cannot be combined with --resume or --baseline")
+    if args.seed is not None and args.seed < 0:
+        fail(f"--seed must be 0 or more, got {args.seed}")
     if args.init_from is not None and args.resume:
         fail(
             "--init-from starts a new run and --resume continues one; pass one of them "
             "(to continue a fine-tuned run, use --resume --out RUN_DIR)"
         )
-    if args.init_from is not None and args.baseline is not None:
-        fail("--init-from starts from a hierarchical run; it cannot be combined with --baseline")
-    if args.distill_from is not None and args.inputs == "state":
-        fail("--distill-from distils into pixel workers: pass --inputs vision+proprio or --inputs vision")
-    if args.distill_own_starts and args.init_from is None:
-        fail("--distill-own-starts runs an earlier distilled run's workers: pass it with --init-from PIXEL_RUN")
-    if (
-        args.distill_rounds < 1
-        or args.distill_steps < 8
-        or args.distill_processes < 1
-        or args.distill_own_starts < 0
-        or args.distill_final_epochs < 0
-        or args.distill_buffer < 1
-    ):
-        fail(
-            "--distill-rounds, --distill-processes and --distill-buffer must be at least 1, --distill-steps at "
-            "least 8, and --distill-own-starts and --distill-final-epochs at least 0"
-        )
+    if args.baseline is not None and (args.resume or args.init_from is not None):
+        fail("--baseline flat trains in one go: it cannot be combined with --resume or --init-from")

@@ -4,7 +4,6 @@ checkpoints round-trip with weights_only, and flatland-train writes a resumable 
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +22,6 @@ from flatland_tools.agents.hrl import (
     run_worker,
 )
 from flatland_tools.agents.ppo import PPOConfig, evaluate_policy, make_vec_env, train_ppo
-from flatland_tools.cli import train_main
 from flatland_tools.world import resolve_macro_step
 
 
@@ -107,73 +105,8 @@ def test_macro_step_names_resolve() -> None:
     assert resolve_macro_step(trainer.macro_steps, 0) == trainer.macro_steps[0]
 
 
-def test_flatland_train_smoke_writes_a_resumable_run(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    out = tmp_path / "run"
-    train_main(["--profile", "smoke", "--iterations", "3", "--out", str(out)])
-    for name in (runs.CONFIG, runs.CHECKPOINT, runs.METRICS, runs.SEQUENCE, runs.SUMMARY, "eval.json"):
-        assert (out / name).is_file(), name
-    assert len(runs.read_metrics(out)) == 3
-    state = torch.load(out / runs.CHECKPOINT, weights_only=True)
-    assert state["iteration"] == 3
-    with pytest.raises(SystemExit):
-        train_main(["--profile", "smoke", "--out", str(out)])  # never overwrites a run
-    assert "already holds a run" in capsys.readouterr().err
-    (out / runs.SUMMARY).unlink()  # as a killed run leaves it
-    train_main(["--out", str(out), "--resume", "--iterations", "4", "--no-eval"])
-    rows = runs.read_metrics(out)
-    assert len(rows) == 4
-    assert float(rows[3]["wall_s"]) > float(rows[2]["wall_s"])  # the clock goes on from the killed run's
-    assert json.loads((out / runs.SUMMARY).read_text())["iterations"] == 4
-
-
-def test_flatland_train_smoke_shows_learning_progress(tmp_path: Path) -> None:
-    """The smoke run (seconds) learns something: its best reaching worker succeeds from the root's
-    layouts far more often than the same network untrained."""
-    out = tmp_path / "run"
-    train_main(["--profile", "smoke", "--inputs", "state", "--seed", "0", "--out", str(out), "--no-eval"])
-    trainer = load_trainer(runs.load_checkpoint(out))
-    root_rows = [r for r in runs.read_metrics(out) if r["node"] == "".join(map(str, trainer.root))]
-    reaching = [r for r in root_rows if r["macro_step"].split(" -> ")[0].endswith(".hand")]
-    assert reaching, "the smoke run tried no reaching macro-step at the root"
-    best = max(reaching, key=lambda r: float(r["worker_success"]))["macro_step"]
-    worker = trainer.workers[best]
-    trainer.config.k_start_states = 10
-    untrained = HRLTrainer(trainer.config).worker(worker.macro)
-    # (success, fraction of the distance closed) over the same 10 layouts
-    learned, before = (
-        np.mean([(r[0], r[4]) for r in run_worker(trainer.config, w, worker.macro, None, seed=777)], axis=0)
-        for w in (worker, untrained)
-    )
-    assert learned[0] >= before[0] + 0.2 and learned[1] >= before[1] + 0.2, (best, before, learned)
-
-
-def test_resume_rejects_corrupt_checkpoint(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    (tmp_path / "checkpoints").mkdir()
-    (tmp_path / runs.CHECKPOINT).write_bytes(b"not a checkpoint")
-    with pytest.raises(SystemExit):
-        train_main(["--out", str(tmp_path), "--resume"])
-    assert "corrupt" in capsys.readouterr().err
-    assert (tmp_path / runs.CHECKPOINT).read_bytes() == b"not a checkpoint"
-
-
-def test_flat_baseline_uses_the_same_budget(tmp_path: Path) -> None:
-    out = tmp_path / "flat"
-    train_main(
-        ["--baseline", "flat", "--profile", "smoke", "--inputs", "state", "--iterations", "2", "--out", str(out)]
-    )
-    summary = json.loads((out / "flat_summary.json").read_text())
-    config = json.loads((out / runs.CONFIG).read_text())
-    assert summary["env_steps"] == config["iterations"] * config["worker_steps"]
-    assert 0.0 <= summary["eval_success"] <= 1.0
-    state = torch.load(out / runs.CHECKPOINT, weights_only=True)
-    assert state["format"] == "flatland_tools.flat/1"
-
-
-@pytest.mark.parametrize("warm", [True, False])
-def test_a_new_nodes_goal_worker_starts_from_the_most_trained_one(warm: bool) -> None:
-    trainer = HRLTrainer(
-        profile_config("smoke", inputs="state", node_specific_goal_workers=True, warm_start_goal_workers=warm)
-    )
+def test_each_node_gets_its_own_untrained_goal_worker() -> None:
+    trainer = HRLTrainer(profile_config("smoke", inputs="state", node_specific_goal_workers=True))
     goal = next(m for m in trainer.macro_steps if m.kind == "goal")
     root = trainer.root
     other = (*root[:-2], 1, 0)
@@ -184,7 +117,7 @@ def test_a_new_nodes_goal_worker_starts_from_the_most_trained_one(warm: bool) ->
             p.add_(1.0)
     new = trainer.worker(goal, other)
     same = all(torch.equal(a, b) for a, b in zip(new.net.parameters(), much.net.parameters(), strict=True))
-    assert same == warm and new.steps == 0 and len(trainer.workers) == 3
+    assert not same and new.steps == 0 and len(trainer.workers) == 3
 
 
 def test_the_goal_is_tried_once_at_every_node_where_it_is_allowed() -> None:
@@ -257,15 +190,6 @@ def test_run_in_turn_starts_from_each_given_state_once_before_any_twice() -> Non
     assert [r[2].history[0] for r in runs] == ["a", "b", "c", "a", "b"]
     drawn = run_worker(cfg, None, release, pool, seed=0)  # k draws with replacement: some may repeat
     assert {r[2].history[0] for r in drawn} <= set("abc")
-
-
-@pytest.mark.parametrize("inputs", ["state", "vision+proprio"])
-def test_new_workers_start_with_the_configured_action_noise(inputs: str) -> None:
-    cfg = profile_config("smoke", inputs=inputs, worker_log_std_init=-1.0)
-    env = make_subtask_env(cfg, "right.hand -> crossbar.1", None)
-    net = make_worker_net(cfg, env)
-    env.close()
-    torch.testing.assert_close(net.log_std.detach(), torch.full((6,), -1.0))
 
 
 def test_overlapped_worker_training_trains_the_worker_and_continues_its_optimizer() -> None:

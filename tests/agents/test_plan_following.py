@@ -1,38 +1,25 @@
-"""Following a hierarchical run's plan (`agents/plan_following.py`): which way home to follow, polish
-along it (chained from fresh layouts or from saved pools), comparing ways home and searching for new ones."""
+"""Following a hierarchical run's plan (`agents/plan_following.py`): which way home to follow, chained polish
+along it from fresh layouts, practice, comparing ways home and searching for new ones."""
 
 from __future__ import annotations
 
 import dataclasses
 
 import pytest
-import torch
 
 from flatland_tools.agents.hrl import HRLTrainer, Worker, profile_config, run_worker
 
 
-def test_plan_follows_the_most_reliable_reached_transitions() -> None:
+def test_without_a_way_home_there_is_no_plan_and_greedy_plans_follow_the_manager() -> None:
     trainer = HRLTrainer(profile_config("smoke", inputs="state"))
-    root = trainer.root
-    a, b, goal = (root[0] ^ 1, *root[1:]), (root[0], root[1] ^ 1, *root[2:]), (*root[:-1], 1)
     assert trainer.planned_sequence() is None
-    trainer.reached = {
-        (root, 0): (a, 1.0),
-        (a, 3): (goal, 0.2),  # short but unreliable
-        (root, 1): (b, 0.9),
-        (b, 2): (a, 0.9),
-        (a, 4): (goal, 0.9),
-    }
-    steps = trainer.macro_steps
-    assert trainer.planned_sequence() == [steps[0], steps[4]]
-    trainer.reached[(root, 0)] = (a, 0.5)  # now root -> b -> a is the safer way to a
-    assert trainer.planned_sequence() == [steps[1], steps[2], steps[4]]
-    assert trainer.sequence() == trainer.planned_sequence()
+    assert trainer.sequence() == trainer.greedy_sequence()
+    greedy = HRLTrainer(profile_config("smoke", inputs="state", plan="greedy"))
+    assert greedy.planned_sequence() == greedy.greedy_sequence() == greedy.sequence()
 
 
-@pytest.mark.parametrize("replay", [True, False])
-def test_the_plan_replays_the_way_home_that_worked_best(monkeypatch: pytest.MonkeyPatch, replay: bool) -> None:
-    trainer = HRLTrainer(profile_config("smoke", inputs="state", replay_goal_history=replay))
+def test_the_plan_replays_the_way_home_that_worked_best(monkeypatch: pytest.MonkeyPatch) -> None:
+    trainer = HRLTrainer(profile_config("smoke", inputs="state"))
     steps, root = trainer.macro_steps, trainer.root
     goal_index = next(i for i, m in enumerate(steps) if m.kind == "goal")
     drag = steps[goal_index].label
@@ -54,10 +41,7 @@ def test_the_plan_replays_the_way_home_that_worked_best(monkeypatch: pytest.Monk
     assert trainer.step(action=goal_index)["goal"]
     assert trainer.goal_paths == {shorter: [1, 1], longer: [2, 2]}
     assert trainer.goal_history == (*longer, drag)  # 3/4 beats 2/3 (smoothed)
-    if replay:
-        assert [m.label for m in trainer.planned_sequence()] == [*longer, drag]
-    else:
-        assert trainer.planned_sequence() == [steps[0], steps[goal_index]]
+    assert [m.label for m in trainer.planned_sequence()] == [*longer, drag]  # not the shortest transitions
     outcomes = [(longer, False), (longer, False), (shorter, True)]  # the longer way stops working
     trainer.node = a
     trainer.step(action=goal_index)
@@ -66,7 +50,7 @@ def test_the_plan_replays_the_way_home_that_worked_best(monkeypatch: pytest.Monk
 
 
 def test_polish_follows_a_plan_longer_than_a_manager_episode(monkeypatch: pytest.MonkeyPatch) -> None:
-    trainer = HRLTrainer(profile_config("smoke", inputs="state", max_depth=2, replay_goal_history=True))
+    trainer = HRLTrainer(profile_config("smoke", inputs="state", max_depth=2))
     root = trainer.root
     plan = [m for m in trainer.macro_steps if m.kind == "pair"][:3]
     plan.append(next(m for m in trainer.macro_steps if m.kind == "goal"))
@@ -88,11 +72,8 @@ def test_polish_follows_a_plan_longer_than_a_manager_episode(monkeypatch: pytest
     assert visited == ["".join(map(str, n)) for n in nodes[:4]]  # no restart after 2 decisions
 
 
-@pytest.mark.parametrize("chained", [True, False])
-def test_chained_polish_starts_each_macro_step_where_the_last_one_ended(
-    monkeypatch: pytest.MonkeyPatch, chained: bool
-) -> None:
-    trainer = HRLTrainer(profile_config("smoke", inputs="state", replay_goal_history=True, polish_chained=chained))
+def test_chained_polish_starts_each_macro_step_where_the_last_one_ended(monkeypatch: pytest.MonkeyPatch) -> None:
+    trainer = HRLTrainer(profile_config("smoke", inputs="state"))
     root = trainer.root
     plan = [m for m in trainer.macro_steps if m.kind == "pair"][:2]
     plan.append(next(m for m in trainer.macro_steps if m.kind == "goal"))
@@ -113,17 +94,15 @@ def test_chained_polish_starts_each_macro_step_where_the_last_one_ended(
     monkeypatch.setattr(trainer, "_train_and_run", each_step_works)
     monkeypatch.setattr(trainer, "_already_done", lambda macro, pool: False)
     trainer.polish(1)
-    assert starts_seen[0] is None  # the root: fresh layouts either way
-    if chained:  # this round's own end states, not the node's saved ones
-        assert [{s.history for s in p} for p in starts_seen[1:]] == [{("end of step 0",)}, {("end of step 1",)}]
-    else:
-        assert all(p[0].history == ("saved",) for p in starts_seen[1:])
+    assert starts_seen[0] is None  # the root: fresh layouts
+    # this round's own end states, not the node's saved ones
+    assert [{s.history for s in p} for p in starts_seen[1:]] == [{("end of step 0",)}, {("end of step 1",)}]
 
 
 def test_chained_polish_trains_from_the_states_gathered_at_its_place_in_the_plan(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    trainer = HRLTrainer(profile_config("smoke", inputs="state", replay_goal_history=True, polish_chained=True))
+    trainer = HRLTrainer(profile_config("smoke", inputs="state"))
     root = trainer.root
     plan = [m for m in trainer.macro_steps if m.kind == "pair"][:2]
     plan.append(next(m for m in trainer.macro_steps if m.kind == "goal"))
@@ -159,8 +138,7 @@ def test_chained_polish_trains_from_the_states_gathered_at_its_place_in_the_plan
 
 
 def test_comparing_ways_home_tries_an_untried_way_first_and_follows_the_best_measured_one() -> None:
-    cfg = profile_config("smoke", inputs="state", replay_goal_history=True, polish_chained=True, compare_ways_home=True)
-    trainer = HRLTrainer(cfg)
+    trainer = HRLTrainer(profile_config("smoke", inputs="state"))
     pairs = [m.label for m in trainer.macro_steps if m.kind == "pair"]
     drag = next(m.label for m in trainer.macro_steps if m.kind == "goal")
     first, second = (pairs[0],), (pairs[1], pairs[2])
@@ -176,10 +154,15 @@ def test_comparing_ways_home_tries_an_untried_way_first_and_follows_the_best_mea
     # only the latest rounds count: a way that began badly and now works wins
     trainer.plan_tallies[(*first, drag)] = [0.0] * 10 + [1.0] * 6
     assert labels(trainer.planned_sequence()) == (*first, drag)
+    assert trainer.candidate_ways(1) == [(*first, drag)]
+    assert trainer.candidate_ways(5) == [(*first, drag), (*second, drag)]
+    trainer.chosen_plan = (*second, drag)  # what validation measured best is what runs
+    assert labels(trainer.planned_sequence()) == (*second, drag)
+    assert labels(trainer.planned_sequence(explore=True)) == (*first, drag)  # polish still explores
 
 
 def test_chained_polish_tallies_each_round_and_searches_after_a_failing_one(monkeypatch: pytest.MonkeyPatch) -> None:
-    cfg = profile_config("smoke", inputs="state", replay_goal_history=True, polish_chained=True, search_decisions=2)
+    cfg = profile_config("smoke", inputs="state", search_decisions=2)
     trainer = HRLTrainer(cfg)
     root, k = trainer.root, cfg.k_start_states
     plan = [m for m in trainer.macro_steps if m.kind == "pair"][:2]
@@ -210,97 +193,29 @@ def test_chained_polish_tallies_each_round_and_searches_after_a_failing_one(monk
     assert len(decisions) == 3 + 2 + 3  # no search after the round that brought 2 of 3 layouts home
 
 
-@pytest.mark.parametrize("keep", [True, False])
-def test_search_can_put_back_the_workers_the_failing_round_ran(monkeypatch: pytest.MonkeyPatch, keep: bool) -> None:
-    cfg = profile_config(
-        "smoke",
-        inputs="state",
-        replay_goal_history=True,
-        polish_chained=True,
-        search_decisions=2,
-        search_keeps_plan_workers=keep,
-    )
-    trainer = HRLTrainer(cfg)
-    k = cfg.k_start_states
-    pairs = [m for m in trainer.macro_steps if m.kind == "pair"]
-    plan_step, other = pairs[0], pairs[1]
-    trainer.goal_paths = {(plan_step.label,): [1, 1]}  # the plan: plan_step, then the drag
-    fresh = run_worker(cfg, None, plan_step, None, seed=0)[0][2]
-    first_seen: dict[str, list[torch.Tensor]] = {}
+@pytest.mark.parametrize("practice", [True, False])
+def test_practice_trains_every_worker_along_the_plan(monkeypatch: pytest.MonkeyPatch, practice: bool) -> None:
+    trainer = HRLTrainer(profile_config("smoke", inputs="state"))
+    root, k = trainer.root, trainer.config.k_start_states
+    step = next(m for m in trainer.macro_steps if m.kind == "pair")
+    drag = next(m for m in trainer.macro_steps if m.kind == "goal")
+    trainer.goal_paths = {(step.label,): [1, 1]}
+    nodes = [root, (1 - root[0], *root[1:])]
+    trainer.worker(step, root).steps = 100  # both exist, and succeed: only practice trains them
+    trainer.worker(drag, nodes[1]).steps = 100
+    fresh = run_worker(trainer.config, None, step, None, seed=0)[0][2]
+    trained: list[str] = []
 
-    def failing_runs(*_args: object, **_kwargs: object) -> list[tuple]:
-        return [(False, 10, fresh, trainer.node, 0.0)] * k
+    def works(worker: Worker | None, macro: object, *_args: object, **_kwargs: object) -> list[tuple]:
+        return [(True, 10, fresh, nodes[1] if macro == step else (*nodes[1][:-1], 1), 1.0)] * k
 
-    def train_and_fail(worker: Worker, pool: list | None, train_from: list | None, in_turn: bool) -> list[tuple]:
-        first_seen.setdefault(worker.macro.label, [p.detach().clone() for p in worker.net.parameters()])
-        with torch.no_grad():  # a training chunk, as far as the weights and the record can tell
-            for p in worker.net.parameters():
-                p.add_(1.0)
-        worker.steps += 1
-        return failing_runs()
+    def train_and_run(worker: Worker, *_args: object) -> list[tuple]:
+        trained.append(worker.macro.label)
+        return works(worker, worker.macro)
 
-    monkeypatch.setattr(trainer, "_train_and_run", train_and_fail)
-    monkeypatch.setattr(trainer, "_run", failing_runs)
-    monkeypatch.setattr(trainer, "_already_done", lambda macro, pool: False)
-    monkeypatch.setattr(trainer, "_untried_goal", lambda node: None)
-    searched = iter([trainer.macro_steps.index(plan_step), trainer.macro_steps.index(other)])
-    monkeypatch.setattr(trainer.manager, "act", lambda obs, epsilon=None, mask=None: next(searched))
-    trainer.polish(1)  # the round fails at its first step, then the search trains both workers
-    plan_worker, other_worker = trainer.workers[plan_step.label], trainer.workers[other.label]
-    assert other_worker.steps == 1  # the search's training of another macro-step's worker stays
-    assert plan_worker.steps == (1 if keep else 2)
-    times_trained = 1 if keep else 2
-    for now, before in zip(plan_worker.net.parameters(), first_seen[plan_step.label], strict=True):
-        assert torch.allclose(now, before + times_trained)
-    assert trainer.plan_tallies == {(plan_step.label, "target -> goal"): [0.0]}
-
-
-@pytest.mark.parametrize(("before", "after", "undone"), [(0.75, 0.25, True), (0.25, 0.75, False), (0.5, 0.5, False)])
-def test_a_checked_practice_chunk_that_makes_the_worker_worse_is_undone(
-    monkeypatch: pytest.MonkeyPatch, before: float, after: float, undone: bool
-) -> None:
-    cfg = profile_config("smoke", inputs="state", practice_check_runs=4)
-    trainer = HRLTrainer(cfg)
-    macro = next(m for m in trainer.macro_steps if m.kind == "pair")
-    worker = trainer.worker(macro, trainer.root)
-    worker.steps = 100
-    weights = [p.detach().clone() for p in worker.net.parameters()]
-    fresh = run_worker(cfg, None, macro, None, seed=0)[0][2]
-    k = cfg.k_start_states
-    rates = iter([before, after])
-    checked_seeds: list[int] = []
-
-    def check_rate(w: Worker, starts: list | None, seed: int) -> float:
-        checked_seeds.append(seed)
-        return next(rates)
-
-    def train_and_run(w: Worker, pool: list | None, train_from: list | None, in_turn: bool) -> list[tuple]:
-        with torch.no_grad():
-            for p in w.net.parameters():
-                p.add_(1.0)
-        w.steps += 8192
-        return [(True, 10, fresh, trainer.root, 1.0)] * k
-
-    monkeypatch.setattr(trainer, "_check_rate", check_rate)
+    monkeypatch.setattr(trainer, "_run", works)
     monkeypatch.setattr(trainer, "_train_and_run", train_and_run)
-    monkeypatch.setattr(trainer, "_run", lambda *a, **kw: [(False, 10, fresh, trainer.root, 0.0)] * k)
     monkeypatch.setattr(trainer, "_already_done", lambda macro, pool: False)
-    metrics = trainer.step(action=trainer.macro_steps.index(macro), practice=True)
-    now = trainer.workers[macro.label]
-    assert checked_seeds[0] == checked_seeds[1]  # the same start states before and after
-    assert now.steps == (100 if undone else 100 + 8192)
-    for p, w in zip(now.net.parameters(), weights, strict=True):
-        assert torch.allclose(p, w if undone else w + 1.0)
-    assert metrics["worker_success"] == (0.0 if undone else 1.0)  # the runs of the worker kept
-
-
-def test_the_practice_check_runs_the_same_start_states_each_time() -> None:
-    cfg = profile_config("smoke", inputs="state", practice_check_runs=3, worker_max_steps=30)
-    trainer = HRLTrainer(cfg)
-    macro = next(m for m in trainer.macro_steps if m.kind == "pair")
-    worker = trainer.worker(macro, trainer.root)
-    starts = [r[2] for r in run_worker(cfg, None, macro, None, seed=1)]
-    rate = trainer._check_rate(worker, starts, seed=7)
-    assert trainer.env_steps == 3 * 30  # three runs, none of which an untrained worker finishes early
-    assert trainer._check_rate(worker, starts, seed=7) == rate
-    assert len(run_worker(cfg, worker, macro, starts, seed=7, in_turn=True, runs=3)) == 3
+    homes = trainer.polish(1, practice=practice)
+    assert homes == [1.0]
+    assert trained == ([step.label, trainer.worker_key(drag, nodes[1])] if practice else [])

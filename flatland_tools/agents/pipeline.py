@@ -1,0 +1,304 @@
+"""The unattended pipeline behind ``flatland-train``: stages in order, each resumable, and every
+choice the pipeline makes by itself measured on the validation layouts.
+
+Stages (`stages_for`):
+
+1. ``discover``: the manager's decisions, training the hierarchy's workers (state inputs unless
+   ``pipeline.teacher_inputs="same"``), until a first way home is found, the decision cap
+   (``iterations``) or the env-step budget (``pipeline.budget_steps``).
+2. ``polish``: chained polish rounds along the plan. Every ``validate_every`` rounds the best ways
+   home are run on validation layouts; the best measured state of the run is kept (checkpoint
+   ``best.pt``) and restored when the phase ends (early at ``target_success``).
+3. ``practice``: the same with practice (every worker along the plan trains each round); what it
+   gives is kept only where validation improves on polish's best, so practice that hurts is undone.
+4. ``distill`` (pixel runs with a state teacher): DAgger stages into the run's pixel inputs; a stage
+   is kept only if validation improves, else distillation ends.
+5. ``evaluate``: the final agent on the test layouts, for reporting only (``eval.json``).
+
+Nothing here names the T or any macro-step; the test layouts are read by ``evaluate`` alone.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from flatland_tools import runs
+from flatland_tools.agents.checkpoint import load_trainer, trainer_state_dict
+from flatland_tools.agents.config import HRLConfig
+from flatland_tools.agents.distill import DistillConfig, distill_trainer
+from flatland_tools.agents.evaluate import EvalResult, LearnedWorker, evaluate_sequence
+from flatland_tools.agents.hrl import HRLTrainer
+from flatland_tools.spec.layout_ranges import TEST, VALIDATION, LayoutRange
+
+STAGE_FILE = "stage.json"
+TEACHER = "checkpoints/teacher.pt"
+BEST = "checkpoints/best.pt"
+STAGES = ("discover", "polish", "practice", "distill", "evaluate", "done")
+
+Record = Callable[[dict[str, Any]], None]
+
+
+def stages_for(config: HRLConfig) -> tuple[str, ...]:
+    """The stages a run of `config` goes through (distillation only for pixel runs with a state teacher)."""
+    distils = config.inputs != "state" and config.pipeline.teacher_inputs == "state"
+    return tuple(s for s in STAGES if s != "distill" or distils)
+
+
+def hierarchy_config(config: HRLConfig) -> HRLConfig:
+    """The config the hierarchy trains with: the run's, with the teacher's inputs."""
+    inputs = config.inputs if config.pipeline.teacher_inputs == "same" else "state"
+    return dataclasses.replace(config, inputs=inputs)
+
+
+def found_way_home(trainer: HRLTrainer) -> bool:
+    """Whether any decision so far brought the target home."""
+    return any(wins > 0 for wins, _ in trainer.goal_paths.values())
+
+
+# -- measuring ------------------------------------------------------------------------------------
+
+
+def evaluate_labels(trainer: HRLTrainer, labels: tuple[str, ...], episodes: int, layouts: LayoutRange) -> EvalResult:
+    """`trainer`'s workers running the macro-steps `labels` on the first `episodes` layouts of `layouts`."""
+    by_label = {m.label: m for m in trainer.macro_steps}
+    worker = LearnedWorker(trainer.workers, trainer.config.frame_stack, trainer.worker_key)
+    sequence = [by_label[label] for label in labels]
+    return evaluate_sequence(trainer.config, sequence, worker, episodes, seed=layouts.seed(0))
+
+
+def validate(trainer: HRLTrainer, episodes: int, ways: int) -> tuple[float, tuple[str, ...] | None]:
+    """The best validation success among `trainer`'s candidate plans (up to `ways` ways home, or
+    the DDQN's greedy sequence with ``plan="greedy"``) and that plan; (0, None) without one."""
+    if trainer.config.plan == "greedy":
+        candidates = [tuple(m.label for m in trainer.greedy_sequence())]
+    else:
+        candidates = trainer.candidate_ways(ways)
+    best, best_plan = 0.0, None
+    for plan in candidates:
+        score = evaluate_labels(trainer, plan, episodes, VALIDATION).overall_success
+        if best_plan is None or score > best:
+            best, best_plan = score, plan
+    return best, best_plan
+
+
+# -- the run directory's record of the pipeline ----------------------------------------------------
+
+
+@dataclasses.dataclass
+class StageLog:
+    """``stage.json``: the stage in progress, what each finished stage gave, and a phase's state."""
+
+    stage: str = "discover"
+    finished: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    """Stage -> its summary (wall_s, env_steps, and what it measured)."""
+    phase: dict[str, Any] = dataclasses.field(default_factory=dict)
+    """The stage in progress: rounds done, best validation, validations so far."""
+    wall_s: dict[str, float] = dataclasses.field(default_factory=dict)
+    """Stage -> seconds spent in it (over resumes)."""
+
+    @classmethod
+    def read(cls, out: Path) -> StageLog:
+        data = runs.read_json(out / STAGE_FILE)
+        if not isinstance(data, dict) or data.get("stage") not in STAGES:
+            raise runs.RunDirError(f"{out / STAGE_FILE} does not name a stage (one of {list(STAGES)})")
+        return cls(
+            data["stage"], dict(data.get("finished", {})), dict(data.get("phase", {})), dict(data.get("wall_s", {}))
+        )
+
+    def write(self, out: Path) -> None:
+        runs.write_json(out / STAGE_FILE, dataclasses.asdict(self))
+
+
+class Pipeline:
+    """Runs the stages of one run directory `out`, saving after every step so `--resume` can go on."""
+
+    def __init__(self, out: Path, config: HRLConfig, record: Record, log: Callable[[str], None] = print) -> None:
+        self.out, self.config, self.record, self.log = out, config, record, log
+        self.stages = stages_for(config)
+        self.on_ppo_update: Callable[[str, dict[str, Any], int], None] | None = None
+        """Set on every trainer the stages run (see `HRLTrainer.on_ppo_update`)."""
+        self.stage_log = StageLog.read(out) if (out / STAGE_FILE).is_file() else StageLog()
+        self._clock = time.perf_counter()
+
+    # bookkeeping
+
+    def _tick(self) -> None:
+        """Add the time since the last tick to the stage in progress."""
+        now = time.perf_counter()
+        stage = self.stage_log.stage
+        self.stage_log.wall_s[stage] = round(self.stage_log.wall_s.get(stage, 0.0) + now - self._clock, 2)
+        self._clock = now
+
+    def save(self, trainer: HRLTrainer | None = None, path: str = runs.CHECKPOINT) -> None:
+        """Checkpoint `trainer` (if given) at `path`, then ``stage.json`` (in that order, so the record
+        never points past what is saved)."""
+        self._tick()
+        if trainer is not None:
+            runs.save_checkpoint(self.out, trainer_state_dict(trainer), path)
+        self.stage_log.write(self.out)
+
+    def _finish(self, stage: str, trainer: HRLTrainer | None, summary: dict[str, Any]) -> None:
+        self._tick()
+        self.stage_log.finished[stage] = {
+            **summary,
+            "wall_s": self.stage_log.wall_s.get(stage, 0.0),
+            "env_steps": None if trainer is None else trainer.env_steps,
+        }
+        following = self.stages[self.stages.index(stage) + 1]
+        self.stage_log.stage, self.stage_log.phase = following, {}
+        self.save(trainer)
+        shown = ", ".join(f"{k} {v}" for k, v in summary.items() if not isinstance(v, dict | list))
+        self.log(f"stage {stage} done in {self.stage_log.wall_s.get(stage, 0.0):.0f} s: {shown}")
+
+    def load(self, path: str = runs.CHECKPOINT) -> HRLTrainer:
+        return load_trainer(runs.load_checkpoint(self.out, path), f"checkpoint {self.out / path}")
+
+    # the stages
+
+    def run(self, trainer: HRLTrainer) -> HRLTrainer:
+        """Every stage from the one in progress to the end; returns the final agent."""
+        while self.stage_log.stage != "done":
+            stage = self.stage_log.stage
+            trainer.on_ppo_update = self.on_ppo_update
+            trainer = getattr(self, f"_{stage}")(trainer)
+        return trainer
+
+    def _discover(self, trainer: HRLTrainer) -> HRLTrainer:
+        cfg = trainer.config
+        budget = cfg.pipeline.budget_steps
+        stop = cfg.pipeline.stop_at_way_home
+        while (
+            trainer.iteration < cfg.iterations and trainer.env_steps < budget and not (stop and found_way_home(trainer))
+        ):
+            self.record(trainer.step())
+            self.save(trainer)
+        found = found_way_home(trainer)
+        self._finish("discover", trainer, {"decisions": trainer.iteration, "way_home_found": found})
+        return trainer
+
+    def _polish(self, trainer: HRLTrainer) -> HRLTrainer:
+        return self._phase("polish", trainer, trainer.config.pipeline.polish_rounds, practice=False)
+
+    def _practice(self, trainer: HRLTrainer) -> HRLTrainer:
+        return self._phase("practice", trainer, trainer.config.pipeline.practice_rounds, practice=True)
+
+    def _phase(self, stage: str, trainer: HRLTrainer, max_rounds: int, practice: bool) -> HRLTrainer:
+        """Polish rounds (with or without practice) in blocks of ``validate_every``, keeping the best
+        validated state in ``best.pt``; ends at `max_rounds`, the budget, or ``target_success``."""
+        p = trainer.config.pipeline
+        phase = self.stage_log.phase
+        if not phase:
+            before = self.stage_log.finished.get("polish", {}).get("validation")
+            if before is None:  # measure where the phase starts (polish's best is practice's start)
+                before, plan = validate(trainer, p.validation_episodes, p.ways_validated)
+                trainer.chosen_plan = plan
+            phase.update({"rounds": 0, "best": before, "best_round": 0, "validations": [[0, before]]})
+            self.save(trainer, BEST)
+            self.save(trainer)
+        can_polish = trainer.planned_sequence(explore=True) is not None
+        while (
+            can_polish
+            and phase["rounds"] < max_rounds
+            and trainer.env_steps < p.budget_steps
+            and phase["best"] < p.target_success
+        ):
+            block = min(p.validate_every, max_rounds - phase["rounds"])
+            trainer.polish(block, self.record, practice=practice)
+            phase["rounds"] += block
+            score, plan = validate(trainer, p.validation_episodes, p.ways_validated)
+            trainer.chosen_plan = plan
+            phase["validations"].append([phase["rounds"], score])
+            if score > phase["best"]:
+                phase.update({"best": score, "best_round": phase["rounds"]})
+                self.save(trainer, BEST)
+            self.save(trainer)
+        steps_used = trainer.env_steps
+        trainer = self.load(BEST)
+        trainer.on_ppo_update = self.on_ppo_update
+        trainer.env_steps = steps_used  # the undone rounds' steps were spent all the same
+        self._finish(
+            stage,
+            trainer,
+            {
+                "rounds": phase["rounds"],
+                "validation": phase["best"],
+                "kept_round": phase["best_round"],
+                "plan": list(trainer.chosen_plan or ()),
+                "validations": phase["validations"],
+            },
+        )
+        return trainer
+
+    def _distill(self, teacher: HRLTrainer) -> HRLTrainer:
+        """DAgger stages from the state teacher into the run's inputs; a stage whose students validate
+        no better than the last kept ones is dropped and ends distillation."""
+        p = self.config.pipeline
+        phase = self.stage_log.phase
+        if not phase:
+            phase.update({"stages": 0, "kept": 0, "best": -1.0, "validations": []})
+            self.save(teacher, TEACHER)
+        else:
+            teacher = self.load(TEACHER)
+        students = self.load() if phase["kept"] > 0 else None
+        plan = tuple(m.label for m in teacher.sequence())
+        while phase["stages"] < p.distill_stages and phase["best"] < p.target_success:
+            dcfg = DistillConfig(
+                rounds=p.distill_rounds,
+                steps_per_round=p.distill_steps,
+                seed=self.config.seed * 100 + phase["stages"],
+                processes=p.distill_processes,
+                own_episodes=p.distill_own_episodes if students is not None else 0,
+                final_epochs=p.distill_final_epochs,
+                buffer_size=p.distill_buffer,
+                stop_success=p.distill_stop_success,
+            )
+            candidate, report = distill_trainer(teacher, self.config.inputs, dcfg, log=self.log, students=students)
+            score = evaluate_labels(candidate, plan, p.validation_episodes, VALIDATION).overall_success
+            phase["stages"] += 1
+            phase["validations"].append([phase["stages"], score])
+            runs.write_json(self.out / f"distill-{phase['stages']}.json", report)
+            if score <= phase["best"]:
+                self.log(f"DAgger stage {phase['stages']}: validation {score:.0%}, not better; distillation ends")
+                self.save()
+                break
+            students, phase["best"], phase["kept"] = candidate, score, phase["stages"]
+            self.log(f"DAgger stage {phase['stages']}: validation {score:.0%}, kept")
+            self.save(students)
+        self._finish(
+            "distill",
+            students,
+            {
+                "stages": phase["stages"],
+                "kept": phase["kept"],
+                "validation": phase["best"],
+                "validations": phase["validations"],
+            },
+        )
+        return students
+
+    def _evaluate(self, trainer: HRLTrainer) -> HRLTrainer:
+        """The agent's sequence, and the DDQN's greedy one beside it, on the test layouts."""
+        episodes = self.config.pipeline.test_episodes
+        sequence = tuple(m.label for m in trainer.sequence())
+        greedy = tuple(m.label for m in trainer.greedy_sequence())
+        result = evaluate_labels(trainer, sequence, episodes, TEST)
+        greedy_result = result if greedy == sequence else evaluate_labels(trainer, greedy, episodes, TEST)
+        runs.write_json(
+            self.out / "eval.json",
+            {
+                **result.to_dict(),
+                "layouts": TEST.name,
+                "first_seed": TEST.seed(0),
+                "manager_greedy": greedy_result.to_dict(),
+            },
+        )
+        self._finish(
+            "evaluate",
+            trainer,
+            {"test_success": result.overall_success, "greedy_test_success": greedy_result.overall_success},
+        )
+        return trainer

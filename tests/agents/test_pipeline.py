@@ -1,0 +1,180 @@
+"""The pipeline's stages (`agents/pipeline.py`): when each ends, what it keeps, and that every
+choice is measured on validation layouts and never on test ones."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+
+from flatland_tools.agents import pipeline as pipe
+from flatland_tools.agents.evaluate import EvalResult
+from flatland_tools.agents.hrl import HRLTrainer, profile_config
+from flatland_tools.spec.layout_ranges import RANGES, TEST, TRAINING, VALIDATION, range_of
+
+
+def test_the_three_layout_ranges_are_disjoint_and_draws_stay_in_training() -> None:
+    for a in RANGES:
+        for b in RANGES:
+            assert a is b or a.stop <= b.start or b.stop <= a.start
+    rng = np.random.default_rng(0)
+    for _ in range(1000):
+        seed = TRAINING.draw(rng, span=8)
+        assert seed in TRAINING and seed + 7 in TRAINING
+    assert range_of(VALIDATION.seed(3)) is VALIDATION and range_of(TEST.seed(0)) is TEST
+    with pytest.raises(ValueError, match="validation layout index"):
+        VALIDATION.seed(-1)
+
+
+def _trainer(**fields: Any) -> HRLTrainer:
+    return HRLTrainer(pipe.hierarchy_config(profile_config("smoke", inputs="state", **fields)))
+
+
+def _first_weight(trainer: HRLTrainer) -> float:
+    worker = next(iter(trainer.workers.values()))
+    return float(next(worker.net.parameters()).detach().flatten()[0])
+
+
+def _scripted_phase(monkeypatch: pytest.MonkeyPatch, trainer: HRLTrainer, scores: list[float]) -> list[str]:
+    """Polish adds 1 to a worker's first weight per block; validation returns `scores` in turn and
+    records which layout range it was asked for."""
+    plan = ("a -> b", "target -> goal")
+    asked: list[str] = []
+    scores_left = iter(scores)
+
+    def polish(rounds: int, callback: Any = None, practice: bool = False) -> list[float]:
+        worker = next(iter(trainer.workers.values()))
+        with torch.no_grad():
+            next(worker.net.parameters()).flatten()[0] += 1.0
+        trainer.env_steps += 100
+        return [0.0] * rounds
+
+    def validate(t: HRLTrainer, episodes: int, ways: int) -> tuple[float, tuple[str, ...]]:
+        asked.append("validation")
+        return next(scores_left), plan
+
+    monkeypatch.setattr(trainer, "polish", polish)
+    monkeypatch.setattr(trainer, "planned_sequence", lambda explore=False: ["something"])
+    monkeypatch.setattr(pipe, "validate", validate)
+    return asked
+
+
+def test_a_phase_keeps_the_best_validated_state_and_undoes_the_rest(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    config = profile_config("smoke", inputs="state", pipeline={"polish_rounds": 6, "validate_every": 2})
+    trainer = HRLTrainer(config)
+    trainer.worker(trainer.macro_steps[0], trainer.root)
+    start = _first_weight(trainer)
+    asked = _scripted_phase(monkeypatch, trainer, [0.2, 0.6, 0.4, 0.5])
+    run = pipe.Pipeline(tmp_path, config, record=lambda m: None, log=lambda s: None)
+    run.stage_log.stage = "polish"
+    kept = run._polish(trainer)
+    assert asked == ["validation"] * 4  # the start, then after each block of 2 rounds
+    assert _first_weight(kept) == pytest.approx(start + 1.0)  # the state validated at 0.6
+    assert kept.env_steps == trainer.env_steps == 300  # the undone blocks' steps still count
+    summary = pipe.StageLog.read(tmp_path).finished["polish"]
+    assert summary["validation"] == 0.6 and summary["kept_round"] == 2 and summary["rounds"] == 6
+    assert summary["validations"] == [[0, 0.2], [2, 0.6], [4, 0.4], [6, 0.5]]
+    assert pipe.StageLog.read(tmp_path).stage == "practice"
+
+
+def test_a_phase_ends_early_at_the_target_and_practice_starts_from_polish_best(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    config = profile_config("smoke", inputs="state", pipeline={"practice_rounds": 8, "validate_every": 2})
+    trainer = HRLTrainer(config)
+    trainer.worker(trainer.macro_steps[0], trainer.root)
+    asked = _scripted_phase(monkeypatch, trainer, [0.5, 0.97])
+    run = pipe.Pipeline(tmp_path, config, record=lambda m: None, log=lambda s: None)
+    run.stage_log.stage = "practice"
+    run.stage_log.finished["polish"] = {"validation": 0.3}
+    run._practice(trainer)
+    summary = pipe.StageLog.read(tmp_path).finished["practice"]
+    assert len(asked) == 2  # no validation of the start: polish's best is where practice starts
+    assert summary["validations"] == [[0, 0.3], [2, 0.5], [4, 0.97]] and summary["rounds"] == 4
+
+
+def test_practice_that_validates_worse_is_undone(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    config = profile_config("smoke", inputs="state", pipeline={"practice_rounds": 4, "validate_every": 2})
+    trainer = HRLTrainer(config)
+    trainer.worker(trainer.macro_steps[0], trainer.root)
+    start = _first_weight(trainer)
+    _scripted_phase(monkeypatch, trainer, [0.7, 0.7])  # a tie is no improvement either
+    run = pipe.Pipeline(tmp_path, config, record=lambda m: None, log=lambda s: None)
+    run.stage_log.stage = "practice"
+    run.stage_log.finished["polish"] = {"validation": 0.8}
+    kept = run._practice(trainer)
+    assert _first_weight(kept) == pytest.approx(start)
+    assert pipe.StageLog.read(tmp_path).finished["practice"]["kept_round"] == 0
+
+
+def test_discovery_ends_at_the_first_way_home_or_the_budget(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    for stop_after, budget, expected in ((2, 10**9, 2), (None, 1, 1)):
+        config = profile_config("smoke", inputs="state", iterations=5, pipeline={"budget_steps": budget})
+        trainer = HRLTrainer(config)
+
+        def step(trainer: HRLTrainer = trainer, stop_after: int | None = stop_after) -> dict[str, Any]:
+            trainer.iteration += 1
+            trainer.env_steps += 10
+            if trainer.iteration == stop_after:
+                trainer.goal_paths[("x",)] = [1, 1]
+            return {"iteration": trainer.iteration}
+
+        monkeypatch.setattr(trainer, "step", step)
+        out = tmp_path / f"run{expected}"
+        out.mkdir()
+        rows: list[dict] = []
+        pipe.Pipeline(out, config, record=rows.append, log=lambda s: None)._discover(trainer)
+        assert trainer.iteration == expected and len(rows) == expected
+        assert pipe.StageLog.read(out).finished["discover"]["way_home_found"] == (stop_after is not None)
+
+
+def test_distillation_keeps_a_stage_only_if_it_validates_better(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    config = profile_config("smoke", inputs="vision", pipeline={"distill_stages": 4})
+    teacher = _trainer()
+    calls: list[Any] = []
+    scores = iter([0.4, 0.6, 0.6, 0.9])
+    layouts: list[str] = []
+
+    def distill(teacher_: HRLTrainer, inputs: str, dcfg: Any, log: Any = None, students: Any = None) -> tuple:
+        calls.append((dcfg.own_episodes, students))
+        student = HRLTrainer(profile_config("smoke", inputs="vision"))
+        student.env_steps = len(calls)
+        return student, {"stage": len(calls)}
+
+    def evaluate(trainer: HRLTrainer, labels: tuple, episodes: int, layout_range: Any) -> EvalResult:
+        layouts.append(layout_range.name)
+        return EvalResult(list(labels), episodes, next(scores))
+
+    monkeypatch.setattr(pipe, "distill_trainer", distill)
+    monkeypatch.setattr(pipe, "evaluate_labels", evaluate)
+    run = pipe.Pipeline(tmp_path, config, record=lambda m: None, log=lambda s: None)
+    run.stage_log.stage = "distill"
+    students = run._distill(teacher)
+    assert layouts == ["validation"] * 3  # stage 3 (0.6, no better than 0.6) ends distillation
+    assert calls[0] == (0, None) and calls[1][0] > 0 and calls[1][1] is not None  # own starts from stage 2
+    assert students.env_steps == 2  # the kept (second) stage's students
+    summary = pipe.StageLog.read(tmp_path).finished["distill"]
+    assert summary["kept"] == 2 and summary["stages"] == 3 and summary["validation"] == 0.6
+    assert (tmp_path / pipe.TEACHER).is_file()
+
+
+def test_the_stages_of_a_run() -> None:
+    assert pipe.stages_for(profile_config("smoke", inputs="vision")) == (
+        "discover",
+        "polish",
+        "practice",
+        "distill",
+        "evaluate",
+        "done",
+    )
+    assert "distill" not in pipe.stages_for(profile_config("smoke", inputs="state"))
+    paper = profile_config("paper_method", inputs="vision")
+    assert "distill" not in pipe.stages_for(paper) and pipe.hierarchy_config(paper).inputs == "vision"
+    assert pipe.hierarchy_config(profile_config("quick")).inputs == "state"
