@@ -19,15 +19,18 @@ def oracle_demo(scene: str, backend: str, seed: int, out: Path) -> dict[str, Any
     frames = [env.render()]
     env.frame_hook = lambda: frames.append(env.render())
     index = {m: i for i, m in enumerate(env.macro_steps)}
-    subtasks = []
+    subtasks, over = [], False
     for name, steps in t_tool_subtasks(env.spec_scene):
         taken, ok = 0, True
         for macro in steps:
-            _, _, _, _, info = env.step(index[macro])
+            _, _, terminated, truncated, info = env.step(index[macro])
             taken += info["primitive_steps"]
             ok = ok and info["macro_success"]
+            over = terminated or truncated
+            if over or not ok:
+                break
         subtasks.append({"sub_task": name, "success": ok, "steps": taken})
-        if not ok:
+        if over or not ok:
             break
     report = {
         "scene": env.spec_scene.name,

@@ -15,11 +15,14 @@ Nothing is ever half-written: every file is written to a temporary sibling and r
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import math
 import os
+import socket
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -208,3 +211,118 @@ def read_metrics(run_dir: Path) -> list[dict[str, str]]:
         raise RunDirError(f"{path} is missing")
     with path.open(newline="") as fh:
         return list(csv.DictReader(fh))
+
+
+# -- one writer per run directory ------------------------------------------------------------------
+
+LOCK = ".lock"
+
+
+class RunLockedError(RunDirError):
+    """Another live process writes this run directory."""
+
+
+class RunLock:
+    """``RUN_DIR/.lock`` holding the writer's pid, host and start time: a second trainer (or a
+    resume, or a sweep trial) on the same directory is refused while the owner lives; the lock of
+    an owner that died on this host (kill -9, out of memory) is taken over."""
+
+    def __init__(self, run_dir: Path) -> None:
+        self.path = run_dir / LOCK
+        self.owned = False
+
+    def acquire(self) -> RunLock:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        me = {"pid": os.getpid(), "host": socket.gethostname(), "started": time.time()}
+        for _ in range(3):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666 & ~_umask())
+            except FileExistsError:
+                owner = self._owner()
+                if owner is not None and _alive(owner):
+                    raise RunLockedError(
+                        f"{self.path.parent} is being written by pid {owner['pid']} on {owner['host']} "
+                        f"(since {time.strftime('%Y-%m-%d %H:%M:%S', time.localtime(owner.get('started', 0)))}); "
+                        f"wait for it to finish, or if that process is gone, delete {self.path}"
+                    ) from None
+                self.path.unlink(missing_ok=True)  # a dead owner's lock: take it over
+                continue
+            with os.fdopen(fd, "w") as fh:
+                json.dump(me, fh)
+            self.owned = True
+            return self
+        raise RunLockedError(f"could not take the lock {self.path}: another process keeps taking it")
+
+    def _owner(self) -> dict[str, Any] | None:
+        try:
+            owner = json.loads(self.path.read_text())
+        except (OSError, ValueError):
+            return None  # half-written or unreadable: treated as stale
+        return owner if isinstance(owner, dict) and isinstance(owner.get("pid"), int) else None
+
+    def release(self) -> None:
+        if self.owned:
+            self.path.unlink(missing_ok=True)
+            self.owned = False
+
+    def __enter__(self) -> RunLock:
+        return self.acquire()
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+def _alive(owner: dict[str, Any]) -> bool:
+    """Whether the lock's owner may still run: another host's owner always counts as alive."""
+    if owner.get("host") != socket.gethostname():
+        return True
+    if owner["pid"] == os.getpid():
+        return False
+    try:
+        os.kill(owner["pid"], 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return _not_a_zombie(owner["pid"])
+
+
+def _not_a_zombie(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[-1].split()[0] != "Z"
+    except OSError:
+        return True
+
+
+# -- the run's own copy of its scene -----------------------------------------------------------------
+
+SCENE = "scene.json"
+
+
+def store_scene(run_dir: Path, scene: str) -> str:
+    """Write the content of `scene` (a preset name or file) to ``RUN_DIR/scene.json``; returns its
+    sha256, which ``config.json`` records as ``scene_sha256``."""
+    from flatland_tools.spec import resolve_scene
+    from flatland_tools.spec.serialize import dumps
+
+    text = dumps(resolve_scene(scene))
+    atomic_write_bytes(run_dir / SCENE, text.encode())
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def run_scene(run_dir: Path, scene: str, warn: Any = None) -> str:
+    """The scene a run simulates: its own copy ``RUN_DIR/scene.json`` when there is one (with a
+    warning through `warn` if `scene`, the original, now has other content), else `scene`."""
+    from flatland_tools.spec import resolve_scene
+    from flatland_tools.spec.serialize import dumps
+
+    copy = run_dir / SCENE
+    if not copy.is_file():
+        return scene
+    try:
+        changed = dumps(resolve_scene(scene)) != copy.read_text()
+    except (OSError, ValueError, TypeError, KeyError):
+        changed = True
+    if changed and warn is not None:
+        warn(f"warning: scene {scene!r} changed (or is gone) since the run started; using the run's copy {copy}")
+    return str(copy.resolve())

@@ -3,6 +3,11 @@ macro-steps and success tests — written once, on top of any backend.
 
 Shapes: ``salient_positions()`` (n_salient, 2) metres — every magnet, then the target centre;
 ``proprio()`` (2 * n_joints,) float32 — joint angles (rad) then joint velocities (rad/s).
+
+Guards: every state that comes in (`World.set_state`, `World.reset` with a layout, and checkpoint
+loaders through `validate_world_state`) is checked against the scene before anything is applied
+(`StateError`); after every control step a non-finite or escaped body raises `PhysicsError`
+instead of returning NaN or paying a reward; a closed world raises `WorldClosedError`.
 """
 
 from __future__ import annotations
@@ -13,12 +18,30 @@ from typing import Any
 import numpy as np
 
 from flatland_tools.backends import BackendState, initial_state, make_backend, pair
-from flatland_tools.backends.base import Pair
+from flatland_tools.backends.base import (
+    Pair,
+    StateError,
+    check_pairs,
+    check_state,
+    insane_bodies,
+    pose_bounds,
+    where,
+)
 from flatland_tools.spec import layout
+from flatland_tools.spec.errors import short
 from flatland_tools.spec.sampling import Layout, sample_layout
 from flatland_tools.spec.scene import SceneSpec
 
 PAIR, GOAL, RELEASE = "pair", "goal", "release"
+_subtract, _absolute, _multiply, _max = np.subtract, np.absolute, np.multiply, np.maximum.reduce  # the guard's
+
+
+class PhysicsError(RuntimeError):
+    """The simulation blew up: a body's pose is NaN/inf or it left the arena (tunnelled or was thrown)."""
+
+
+class WorldClosedError(RuntimeError):
+    """The world (and its engine) was closed; make a new one."""
 
 
 @dataclass(frozen=True)
@@ -56,6 +79,19 @@ class WorldState:
         return WorldState(self.backend.copy(), self.blocked, self.history)
 
 
+def validate_world_state(state: WorldState, spec: SceneSpec) -> None:
+    """Raise `StateError` naming the first field of `state` that does not fit `spec` (shapes,
+    finiteness, poses in the arena, plausible speeds, welds and blocked pairs of magnets the scene
+    has, a history of labels). Checks only: nothing is changed."""
+    if not isinstance(state, WorldState):
+        raise StateError(f"state must be a WorldState, got {short(state)}")
+    check_state(state.backend, spec)
+    check_pairs("state.blocked", state.blocked, spec, one_partner=False)
+    history = state.history
+    if not isinstance(history, tuple) or not all(isinstance(h, str) for h in history):
+        raise StateError(f"state.history must be a tuple of macro-step labels, got {short(history)}")
+
+
 def salient_names(spec: SceneSpec) -> tuple[str, ...]:
     """Every magnet (hands first) and then ``"target"``."""
     return (*tuple(m.name for m in layout.magnets(spec)), "target")
@@ -89,46 +125,98 @@ class World:
         self._target_row = self.body_index["target"]
         self._tool_sites = np.array([i for i, m in enumerate(self.sites) if m.kind == layout.TOOL], dtype=int)
         self._compatible = set(self.compatible_pairs)
+        self._closed = False
         self._blocked: set[Pair] = set()
         self._status_key: tuple[Pair, ...] | None = None
         self._status: tuple[int, ...] = ()
         self._refresh()
+        self._init_guard()
 
     # -- lifecycle ------------------------------------------------------------------------------
 
     def reset(self, start: Layout | np.random.Generator | None = None) -> None:
-        """Arms at their initial angles; tools and target at `start` (a layout, or drawn from a Generator)."""
+        """Arms at their initial angles; tools and target at `start` (a layout, or drawn from a Generator).
+
+        A given layout is checked first (`StateError`, nothing applied)."""
+        self._require_open()
         if isinstance(start, np.random.Generator):
-            start = sample_layout(self.spec, start)
-        self.backend.set_state(initial_state(self.spec, start))
+            state = initial_state(self.spec, sample_layout(self.spec, start))
+        else:
+            state = initial_state(self.spec, start)
+            if start is not None:
+                check_state(state, self.spec)
+        self.backend.set_state(state)
         self._blocked = set()
         self._refresh()
 
     def get_state(self) -> WorldState:
         """Snapshot (the backend re-seats itself, so continuing from here equals restoring this)."""
+        self._require_open()
         return WorldState(self.backend.get_state(), frozenset(self._blocked))
 
     def set_state(self, state: WorldState) -> None:
+        """Restore `state`; all or nothing: it is checked against the scene first (`StateError`)."""
+        self._require_open()
+        validate_world_state(state, self.spec)
         self.backend.set_state(state.backend)
         self._blocked = set(state.blocked)
         self._refresh()
 
     def close(self) -> None:
-        self.backend.close()
+        """Free the engine; safe to call twice. Later calls that use the engine raise `WorldClosedError`."""
+        if not self._closed:
+            self._closed = True
+            self.backend.close()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def _require_open(self) -> None:
+        if self._closed:
+            raise WorldClosedError(f"this World ({self.backend_name}) is closed; make a new one")
 
     # -- control --------------------------------------------------------------------------------
 
     def step(self, commands: np.ndarray) -> list[Pair]:
-        """Apply joint commands in [-1, 1] for one control step; returns the welds made."""
+        """Apply joint commands in [-1, 1] for one control step; returns the welds made.
+
+        Raises `PhysicsError` if a body's pose became non-finite or left the arena."""
+        if self._closed:
+            self._require_open()
         self.backend.apply_action(commands)
         self.backend.step()
         self._refresh()
+        gap = self._guard_gap  # |pose - centre| * scale <= 1 everywhere; NaN/inf fail (see pose_bounds)
+        _subtract(self._poses, self._guard_centre, gap)  # positional out= and ufunc.reduce: ~2.5 us
+        _absolute(gap, gap)
+        _multiply(gap, self._guard_scale, gap)
+        if not _max(gap, None) <= 1.0:
+            raise self._physics_error()
         made = self._apply_magnet_rule()
         self._unblock_separated()
         return made
 
+    def _init_guard(self) -> None:
+        """Buffers of the runtime check, in the memory order of the backend's pose arrays."""
+        order = "F" if self._poses.flags.f_contiguous and not self._poses.flags.c_contiguous else "C"
+        centre, scale = pose_bounds(self.spec)
+        self._guard_centre = np.array(centre, order=order)
+        self._guard_scale = np.array(scale, order=order)
+        self._guard_gap = np.empty_like(self._guard_centre)
+
+    def _physics_error(self) -> PhysicsError:
+        name = (insane_bodies(self.spec, self._poses) or [self.spec.arms[0].name + ".link0"])[0]
+        pose = short(self._poses[self.body_index[name]].round(3).tolist())
+        return PhysicsError(
+            f"the physics blew up at t={self.time:.4g} s on {self.backend_name}: body {name} at {pose} "
+            f"{where(self.spec, name)}; the solver could not hold the scene (too long a control step, too "
+            f"strong motors, or a body pushed through a wall): reset the world"
+        )
+
     def release(self, arm: str) -> list[Pair]:
         """Drop whatever the hand of `arm` holds; returns the welds removed."""
+        self._require_open()
         hand = f"{arm}.hand"
         if hand not in self.site_index:
             raise ValueError(f"unknown arm {arm!r}; arms are {[a.name for a in self.spec.arms]}")

@@ -147,3 +147,26 @@ def test_kill_9_then_resume_ends_where_an_uninterrupted_run_ends(tmp_path: Path)
         json.loads(path.read_text())  # nothing half-written
     train_main(["--resume", "--out", str(out)])
     _same_run(tmp_path / "whole", out)
+
+
+def test_a_run_can_reuse_another_runs_teacher(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    first = tmp_path / "vp"
+    train_main(_smoke(first, "--inputs", "vision+proprio"))
+    second = tmp_path / "v"
+    reuse = _config(tmp_path, pipeline={"teacher_from": str(first)})
+    train_main(_smoke(second, "--inputs", "vision", "--config", str(reuse)))
+    stages = pipe.StageLog.read(second)
+    for stage in ("discover", "polish", "practice"):
+        assert stages.finished[stage]["reused_from"] == str(first)
+        assert stages.wall_s[stage] == pipe.StageLog.read(first).wall_s[stage]  # the teacher's time counts
+    ours, theirs = (runs.load_checkpoint(d, pipe.TEACHER)["workers"] for d in (second, first))
+    assert ours.keys() == theirs.keys()
+    for key in ours:
+        for name, tensor in ours[key]["net"].items():
+            assert torch.equal(tensor, theirs[key]["net"][name])
+    assert runs.load_checkpoint(second)["config"]["inputs"] == "vision"
+    other_seed = _config(tmp_path, pipeline={"teacher_from": str(first)}, seed=4)
+    with pytest.raises(SystemExit):
+        train_main(["--profile", "smoke", "--config", str(other_seed), "--out", str(tmp_path / "x")])
+    err = capsys.readouterr().err
+    assert "other settings:" in err and "seed" in err and not (tmp_path / "x").exists()

@@ -1,12 +1,24 @@
-"""World: macro-steps, the magnet rule, snapshots, reads — on the pymunk backend."""
+"""World: macro-steps, the magnet rule, snapshots, reads (on the pymunk backend), and its guards."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from flatland_tools.backends.base import insane_bodies
 from flatland_tools.spec import Layout, nominal_layout, paper_t_tool
-from flatland_tools.world import GOAL, PAIR, RELEASE, MacroStep, World, resolve_macro_step
+from flatland_tools.world import (
+    GOAL,
+    PAIR,
+    RELEASE,
+    MacroStep,
+    PhysicsError,
+    StateError,
+    World,
+    WorldClosedError,
+    resolve_macro_step,
+    validate_world_state,
+)
 
 
 @pytest.fixture
@@ -148,3 +160,82 @@ def test_carried_by_arms_follows_welds(world: World) -> None:
     world.step(np.zeros(6))
     assert world.carried_by_arms("stem.1") and not world.carried_by_arms("crossbar.1")
     assert not world.carried_by_arms("target")
+
+
+# -- guards: the runtime physics check, states on the way in, a closed world ----------------------------
+
+
+def unstable_scene(control_dt: float = 10.0):
+    """The paper's scene with a control step the validation refuses (set behind its back)."""
+    spec = paper_t_tool()
+    object.__setattr__(spec.physics, "control_dt", control_dt)
+    return spec
+
+
+@pytest.mark.parametrize("backend", ["pymunk", "pybullet"])
+def test_blown_up_physics_raises_instead_of_returning_nan(backend: str) -> None:
+    world = World(unstable_scene(), backend)
+    world.reset(np.random.default_rng(0))
+    rng = np.random.default_rng(1)
+    with pytest.raises(PhysicsError, match=rf"blew up at t=.* on {backend}: body .* reset the world"):
+        for _ in range(400):
+            world.step(rng.uniform(-1, 1, 6))
+            poses = world.body_poses()  # everything a caller ever sees is finite and inside
+            assert np.isfinite(poses).all() and not insane_bodies(world.spec, poses)
+    world.close()
+
+
+def test_an_escaped_body_is_named(world: World) -> None:
+    state = world.get_state().backend
+    state.poses[world.body_index["stem"], :2] = (3.0, 0.5)  # behind the World's back, past the right wall
+    world.backend.set_state(state)
+    with pytest.raises(PhysicsError, match=r"body stem at \[3\.0, 0\.5, 0\.0\] is not finite or is outside the arena"):
+        world.step(np.zeros(6))
+
+
+def test_valid_runs_never_trip_the_guard(world: World) -> None:
+    rng = np.random.default_rng(2)
+    for t in range(300):  # full-speed random commands held 10 steps, as in spec/physical.py
+        if t % 10 == 0:
+            commands = rng.uniform(-1, 1, 6)
+        world.step(commands)
+
+
+def test_set_state_is_all_or_nothing(world: World) -> None:
+    world.step(np.full(6, 0.5))
+    before = world.get_state()
+    bad = before.copy()
+    bad.backend.poses[0, 0] = np.nan
+    bad.backend.connections = (("left.hand", "stem.0"),)
+    with pytest.raises(StateError, match=r"state\.poses must be finite"):
+        world.set_state(bad)
+    assert world.get_state().backend.equals(before.backend)
+    world.set_state(before)  # a valid state still goes in
+
+
+def test_reset_checks_a_given_layout(world: World) -> None:
+    before = world.get_state()
+    poses = dict(nominal_layout(world.spec).poses)
+    for bad, field in (({**poses, "moon": (0, 0, 0)}, "moon"), ({**poses, "stem": (1e6, 0.5, 0.0)}, "stem")):
+        with pytest.raises(StateError, match=field):
+            world.reset(Layout(bad))
+        assert world.get_state().backend.equals(before.backend)
+
+
+def test_validate_world_state_for_checkpoints(world: World) -> None:
+    state = world.get_state()
+    validate_world_state(state, world.spec)  # a state the world made passes
+    state.backend.velocities[3, 0] = 1e9
+    with pytest.raises(StateError, match=r"state\.velocities must be at most 50 m/s"):
+        validate_world_state(state, world.spec)
+
+
+@pytest.mark.parametrize("backend", ["pymunk", "pybullet"])
+def test_a_closed_world_says_so(backend: str) -> None:
+    world = World(paper_t_tool(), backend)
+    state = world.get_state()
+    world.close()
+    world.close()
+    for call in (lambda: world.step(np.zeros(6)), world.get_state, lambda: world.set_state(state), world.reset):
+        with pytest.raises(WorldClosedError, match=f"this World \\({backend}\\) is closed"):
+            call()

@@ -37,6 +37,7 @@ import os
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
+import json
 import shutil
 
 import matplotlib.pyplot as plt
@@ -59,8 +60,10 @@ shutil.rmtree(TEACHER_RUN, ignore_errors=True)
 # few thousand steps (see tutorial 4).
 
 # %%
-(OUT / "teacher.json").write_text('{"iterations": %d}' % (4 if SMALL else 40))
-train_main(["--profile", "smoke", "--inputs", "state", "--config", str(OUT / "teacher.json"), "--out", str(TEACHER_RUN)])
+(OUT / "teacher.json").write_text(json.dumps({"iterations": 4 if SMALL else 40}))
+train_main(
+    ["--profile", "smoke", "--inputs", "state", "--config", str(OUT / "teacher.json"), "--out", str(TEACHER_RUN)]
+)
 teacher = load_trainer(runs.load_checkpoint(TEACHER_RUN))
 best = max(teacher.workers.values(), key=lambda w: w.success[-1] if w.success else 0.0)
 print("teacher's best worker:", best.macro.label, "training success", best.success[-1:])

@@ -26,8 +26,14 @@ class PipelineConfig:
     teacher_inputs: str = "state"
     """Worker inputs of the hierarchy's own training: ``state`` (then distilled into the run's pixel
     inputs) or ``same`` (the run's inputs, as in the paper: no teacher)."""
-    budget_steps: int = 12_000_000
+    teacher_from: str = ""
+    """A finished run directory (same seed and hierarchy settings, any inputs) whose state teacher
+    this run reuses instead of training its own: its discover, polish and practice stages (and
+    their wall-clock) are taken over, and this run starts at distillation. Empty: train one."""
+    budget_steps: int = 10_000_000
     """Env steps the hierarchy's stages (discovery, polish, practice) may use in all."""
+    discover_steps: int = 6_000_000
+    """Env steps discovery may use at most (the rest of `budget_steps` is polish's and practice's)."""
     stop_at_way_home: bool = True
     """Discovery ends at the first decision that brings the target home (False: it runs all
     `HRLConfig.iterations` decisions, as the paper's training does)."""
@@ -49,7 +55,7 @@ class PipelineConfig:
     """DAgger rounds per stage and macro-step."""
     distill_steps: int = 2048
     """Student-driven env steps labelled per round and macro-step."""
-    distill_final_epochs: int = 10
+    distill_final_epochs: int = 2
     """Passes over all labelled data after a stage's last round (learning rate falling to 0)."""
     distill_stop_success: float = 0.95
     """A macro-step's DAgger rounds end once two rounds in a row, the student acting alone,
@@ -195,6 +201,7 @@ class HRLConfig:
             ("eval_episodes", 1),
             ("torch_threads", 1),
             ("pipeline.budget_steps", 0),
+            ("pipeline.discover_steps", 0),
             ("pipeline.polish_rounds", 0),
             ("pipeline.practice_rounds", 0),
             ("pipeline.validate_every", 1),
@@ -330,6 +337,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         "ddqn": {"gamma": 0.999, "eps_decay_steps": 4},
         "pipeline": {
             "budget_steps": 200_000,
+            "discover_steps": 200_000,
             "polish_rounds": 2,
             "practice_rounds": 1,
             "validate_every": 1,
@@ -358,7 +366,14 @@ PROFILES: dict[str, dict[str, Any]] = {
         "worker_steps": 16384,
         "ppo": {**_PPO_8_ENVS, "learning_rate": 1e-3},
         "ddqn": {"gamma": 0.999, "eps_decay_steps": 3200, "eps_end": 0.1},
-        "pipeline": {"budget_steps": 60_000_000, "polish_rounds": 200, "practice_rounds": 60, "distill_stages": 5},
+        "pipeline": {
+            "budget_steps": 60_000_000,
+            "discover_steps": 40_000_000,
+            "polish_rounds": 200,
+            "practice_rounds": 60,
+            "distill_stages": 5,
+            "distill_final_epochs": 10,
+        },
     },
     # the paper's method, measured the same way: pixel PPO workers in the hierarchy, its rewards,
     # no masks, the DDQN's greedy sequence; 600 decisions as in the paper
@@ -374,7 +389,14 @@ PROFILES: dict[str, dict[str, Any]] = {
         "restart_from_known": 0.0,
         "ppo": _PPO_8_ENVS,
         "ddqn": {"gamma": 0.999, "eps_decay_steps": 450},
-        "pipeline": {"teacher_inputs": "same", "stop_at_way_home": False, "polish_rounds": 0, "practice_rounds": 0},
+        "pipeline": {
+            "teacher_inputs": "same",
+            "stop_at_way_home": False,
+            "discover_steps": 10**12,
+            "budget_steps": 10**12,
+            "polish_rounds": 0,
+            "practice_rounds": 0,
+        },
     },
 }
 

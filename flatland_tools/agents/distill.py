@@ -33,6 +33,7 @@ import torch.nn.functional as F
 
 from flatland_tools.agents.buffers import obs_to_tensor
 from flatland_tools.agents.hrl import HRLConfig, HRLTrainer, Node, Worker, act_greedy, make_subtask_env
+from flatland_tools.agents.processes import exit_with_parent
 from flatland_tools.envs.observation import Observer
 from flatland_tools.spec.layout_ranges import TRAINING
 from flatland_tools.world import RELEASE, MacroStep, WorldState
@@ -47,7 +48,8 @@ class DistillConfig:
     """Student-driven environment steps labelled by the teacher per round."""
     num_envs: int = 8
     epochs: int = 2
-    """Passes over the aggregated data set after each round."""
+    """Training after each round, in units of one round's labels: ``epochs * steps_per_round``
+    samples drawn from the aggregated data set (so a round costs the same however much is kept)."""
     minibatch_size: int = 128
     learning_rate: float = 3e-4
     buffer_size: int = 24_000
@@ -92,10 +94,14 @@ class _Dataset:
         self.pos = (self.pos + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
-    def minibatches(self, batch_size: int, generator: torch.Generator) -> Any:
+    def minibatches(self, batch_size: int, generator: torch.Generator, samples: int | None = None) -> Any:
+        """Minibatches of a random order of the data, `samples` in all (default: every sample once;
+        more than the data set holds: several passes)."""
         assert self.actions is not None
-        order = torch.randperm(self.size, generator=generator)
-        for start in range(0, self.size, batch_size):
+        total = self.size if samples is None else samples
+        passes = -(-total // self.size)
+        order = torch.cat([torch.randperm(self.size, generator=generator) for _ in range(passes)])[:total]
+        for start in range(0, total, batch_size):
             idx = order[start : start + batch_size]
             yield {k: v[idx] for k, v in self.obs.items()}, self.actions[idx]
 
@@ -144,7 +150,8 @@ def distill_worker(
                     finished.append(bool(info["is_success"]))
                     obs[i] = env.reset(seed=TRAINING.draw(rng))[0]
         history["env_steps"] += (dcfg.steps_per_round // dcfg.num_envs) * dcfg.num_envs
-        losses = [_fit_epoch(student.net, data, optimizer, dcfg.minibatch_size, generator) for _ in range(dcfg.epochs)]
+        samples = dcfg.epochs * dcfg.steps_per_round
+        losses = [_fit_epoch(student.net, data, optimizer, dcfg.minibatch_size, generator, samples)]
         history["success"].append(float(np.mean(finished)) if finished else float("nan"))
         history["loss"].append(float(np.mean(losses)))
     for env in envs:
@@ -167,11 +174,17 @@ def _mastered(success: list[float], dcfg: DistillConfig, student_alone_from: int
 
 
 def _fit_epoch(
-    net: torch.nn.Module, data: _Dataset, optimizer: torch.optim.Optimizer, batch_size: int, generator: torch.Generator
+    net: torch.nn.Module,
+    data: _Dataset,
+    optimizer: torch.optim.Optimizer,
+    batch_size: int,
+    generator: torch.Generator,
+    samples: int | None = None,
 ) -> float:
-    """One pass of imitation-loss minibatches over `data`; returns the pass's mean loss."""
+    """Imitation-loss minibatches over `samples` samples of `data` (default: one pass); returns
+    their mean loss."""
     losses = []
-    for batch_obs, batch_actions in data.minibatches(batch_size, generator):
+    for batch_obs, batch_actions in data.minibatches(batch_size, generator, samples):
         mean, _ = net(batch_obs)
         loss = imitation_loss(mean, batch_actions)
         optimizer.zero_grad(set_to_none=True)
@@ -315,12 +328,19 @@ def _run_jobs(config: HRLConfig, jobs: list[tuple[Any, ...]], processes: int) ->
     if processes <= 1 or len(jobs) <= 1:
         return (distill_worker(config, w.macro, pool, teacher, w, dc) for _, w, teacher, pool, dc in jobs)
     context = multiprocessing.get_context("spawn")  # no forked pygame/torch state
-    with ProcessPoolExecutor(max_workers=min(processes, len(jobs)), mp_context=context) as pool_executor:
+    pool_executor = ProcessPoolExecutor(max_workers=min(processes, len(jobs)), mp_context=context)
+    try:
         futures = [
-            pool_executor.submit(_distill_in_process, config, w.macro, pool, teacher, w.net, dc)
+            pool_executor.submit(_distill_in_process, config, w.macro, pool, teacher, w.net, dc, os.getpid())
             for _, w, teacher, pool, dc in jobs
         ]
         results = [future.result() for future in futures]
+    except BaseException:  # Ctrl-C, SIGTERM, a failed job: stop the others now instead of waiting for them
+        for process in list(getattr(pool_executor, "_processes", {}).values()):
+            process.terminate()
+        pool_executor.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool_executor.shutdown()
     histories = []
     for (_, worker, *_), (weights, history) in zip(jobs, results, strict=True):
         worker.net.load_state_dict(weights)
@@ -335,8 +355,10 @@ def _distill_in_process(
     teacher: torch.nn.Module,
     net: torch.nn.Module,
     dcfg: DistillConfig,
+    parent_pid: int,
 ) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
     """`distill_worker` in a worker process: returns the student's trained weights and the history."""
+    exit_with_parent(parent_pid)
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     torch.set_num_threads(max(1, config.torch_threads))
     worker = Worker(macro, net, torch.optim.Adam(net.parameters()))

@@ -171,6 +171,9 @@ def evaluate_sequence(
                 if terminated:
                     success = True
                     break
+                if truncated:  # the episode's step cap: no time left for the rest of the sequence
+                    failed = True
+                    break
             total += taken
             if failed:
                 break

@@ -28,7 +28,7 @@ from flatland_tools.spec.layout_ranges import TEST
 FLAT_FORMAT = "flatland_tools.flat/1"
 """The ``format`` key of a flat baseline's checkpoint."""
 
-RUN_ONLY_KEYS = ("baseline", "init_from", "resumed_with")
+RUN_ONLY_KEYS = ("baseline", "init_from", "resumed_with", "scene_sha256")
 """Keys of a run's ``config.json`` that are not `HRLConfig` fields."""
 
 

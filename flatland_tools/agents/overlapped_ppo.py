@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 import pickle
 import queue
 import time
@@ -36,6 +37,7 @@ from torch import nn
 
 from flatland_tools.agents.buffers import RolloutBuffer
 from flatland_tools.agents.ppo import PPOConfig, ppo_update
+from flatland_tools.agents.processes import exit_with_parent
 from flatland_tools.agents.rollout import RolloutCarry, collect_rollout, make_vec_env, seeded_generator
 
 __all__ = ["OverlappedPPO"]
@@ -52,10 +54,13 @@ def _collector_main(
     config: PPOConfig,
     commands: Any,
     results: Any,
+    parent_pid: int | None = None,
 ) -> None:
     """The collector process: build the envs, then fill ``buffers[i]`` with the weights in ``weights[j]``
     for every ``(i, j)`` command until ``None``. Replies ``("ready",)``, ``("rollout", i, global_step,
-    episodes)`` or ``("error", traceback)``."""
+    episodes)`` or ``("error", traceback)``. It ends with its parent (`exit_with_parent`)."""
+    if parent_pid is not None:
+        exit_with_parent(parent_pid)
     torch.set_num_threads(1)
     envs = None
     try:
@@ -131,7 +136,7 @@ class OverlappedPPO:
         self._process = context.Process(
             target=_collector_main,
             args=(env_fn, cfg.num_envs, copy.deepcopy(net), self.buffers, self._weights, cfg),
-            kwargs={"commands": self._commands, "results": self._results},
+            kwargs={"commands": self._commands, "results": self._results, "parent_pid": os.getpid()},
             daemon=True,
         )
         self._process.start()

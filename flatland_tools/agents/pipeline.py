@@ -169,7 +169,7 @@ class Pipeline:
 
     def _discover(self, trainer: HRLTrainer) -> HRLTrainer:
         cfg = trainer.config
-        budget = cfg.pipeline.budget_steps
+        budget = min(cfg.pipeline.budget_steps, cfg.pipeline.discover_steps)
         stop = cfg.pipeline.stop_at_way_home
         while (
             trainer.iteration < cfg.iterations and trainer.env_steps < budget and not (stop and found_way_home(trainer))

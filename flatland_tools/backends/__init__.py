@@ -5,7 +5,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from flatland_tools.backends.base import Backend, BackendState, initial_state, pair
+from flatland_tools.backends.base import Backend, BackendState, StateError, check_state, initial_state, pair
 from flatland_tools.spec.scene import SceneSpec
 
 # name -> (module, class, options class, pip extra that provides the engine)
@@ -35,4 +35,4 @@ def make_backend(name: str, spec: SceneSpec, **options: Any) -> Backend:
     return getattr(module, class_name)(spec, opts)
 
 
-__all__ = ["BACKENDS", "Backend", "BackendState", "initial_state", "make_backend", "pair"]
+__all__ = ["BACKENDS", "Backend", "BackendState", "StateError", "check_state", "initial_state", "make_backend", "pair"]

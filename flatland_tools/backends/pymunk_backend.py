@@ -8,18 +8,25 @@ Engine choices, all internal to this file:
 * Arms: links joined by PivotJoints, each joint driven by a SimpleMotor and bounded by a
   RotaryLimitJoint. The shoulder link collides with nothing, the others with walls only.
 * Magnets: sensor discs that report contacts through a collision handler; the `World` decides
-  which contacts weld. A weld is a PivotJoint plus a GearJoint at the bodies' relative pose.
+  which contacts weld. A weld is a PivotJoint at the two magnets' midpoint (a short lever on
+  both bodies: a pivot at the far body's centre let a hand weld yield ~7 mm) plus a GearJoint
+  at the bodies' relative angle, both correcting their error quickly (``weld_error_bias``).
+* Speed: 6 substeps of 1/60 s at 40 solver iterations (see `PymunkOptions`); the space is stepped
+  and the motors are set through Chipmunk's C functions (pymunk's Python wrappers cost ~2 us a
+  call: a third of a substep), reads are one batched call per control step.
 * Pymunk cannot save its constraints' warm-start impulses, so `set_state` rebuilds the space from
   the spec and `get_state` re-seats the space from the state it returns (see PITFALLS.md).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import pymunk
 import pymunk.batch
+from pymunk._chipmunk import lib as _cp
 
 from flatland_tools.backends.base import (
     BackendState,
@@ -40,14 +47,46 @@ MAGNET_TYPE = 7
 
 @dataclass(frozen=True)
 class PymunkOptions:
-    """Numerics of the 2D engine."""
+    """Numerics of the 2D engine (units: metres, seconds).
 
-    substeps: int = 12
-    """Physics steps per control step."""
-    iterations: int = 20
-    """Chipmunk solver iterations."""
+    The defaults are the fewest substeps and iterations found that keep the scene's physics right
+    (tests/backends/test_speed_settings.py; 240 solver passes a control step, as the old 12 x 20):
+    at 4-5 substeps the oracle's drags fail (75-91/100: a 3 cm tool moving ~2 cm a substep slips past
+    the target); at 6 substeps with 10-30 iterations (and at 8 x 15-20, 10 x 10-15) random actions
+    push a tool through a wall or pull a closed arm-tool-arm chain apart every ~20,000 control steps
+    (none in 60,000 at 6 x 40 and at 12 x 20), a held tool yields 15 mrad / 20 mm at its weld when
+    the arm hits a joint limit (at 10-15), and a commanded shoulder rings (rate 12% off at 10).
+    12 x 10 holds the walls but lets that weld yield 7 mm.
+    """
+
+    substeps: int = 6
+    """Physics steps per control step (time step = control_dt / substeps)."""
+    iterations: int = 40
+    """Chipmunk solver iterations per physics step."""
     collision_slop: float = 0.001
     """Allowed overlap, metres."""
+    collision_bias: float = 0.0017970074436457143
+    """Fraction of a contact's overlap left uncorrected after one second (Chipmunk's
+    ``collision_bias``; its default corrects ~10% of the overlap a 1/60 s step)."""
+    wall_depth: float = 0.25
+    """How far the walls' collision boxes reach outward from the arena's edges, metres (at least the
+    spec's ``wall_thickness``)."""
+    weld_error_bias: float = 1e-20
+    """Fraction of a weld's position and angle error left uncorrected after one second (Chipmunk's
+    ``error_bias``; its default 0.0018 corrects ~10% a 1/60 s step, this ~54%)."""
+
+    def validate(self) -> None:
+        """Raise ValueError on a value out of range."""
+        for name in ("substeps", "iterations"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        for name in ("collision_slop", "wall_depth"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        for name in ("weld_error_bias", "collision_bias"):
+            if not 0 <= getattr(self, name) < 1:
+                raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)!r}")
 
 
 class PymunkBackend:
@@ -58,8 +97,7 @@ class PymunkBackend:
     def __init__(self, spec: SceneSpec, options: PymunkOptions | None = None) -> None:
         self.spec = spec
         self.options = options or PymunkOptions()
-        if not isinstance(self.options.substeps, int) or self.options.substeps < 1:
-            raise ValueError(f"substeps must be a positive integer, got {self.options.substeps!r}")
+        self.options.validate()
         self._bodies_info = layout.bodies(spec)
         self._magnets = layout.magnets(spec)
         self._n_joints = 3 * len(spec.arms)
@@ -70,6 +108,10 @@ class PymunkBackend:
         # parent of each link; the shoulder's parent is the static world (a zero row appended below)
         n_bodies = len(layout.bodies(spec))
         self._parent_rows = np.array([n_bodies if i % 3 == 0 else links[i - 1] for i in range(len(links))], dtype=int)
+        # joint j = link j minus its parent: one matrix product gives every joint's angle and rate
+        self._joint_map = np.zeros((len(links), n_bodies + 1))
+        self._joint_map[np.arange(len(links)), self._link_rows] = 1.0
+        self._joint_map[np.arange(len(links)), self._parent_rows] -= 1.0
         self._max_speed = np.repeat([arm.max_speed for arm in spec.arms], 3)
         self._batch = pymunk.batch.Buffer()
         self._batch_fields = (
@@ -88,6 +130,7 @@ class PymunkBackend:
         space = pymunk.Space()
         space.iterations = opts.iterations
         space.collision_slop = opts.collision_slop
+        space.collision_bias = opts.collision_bias
         space.gravity = (0.0, 0.0)
         self._space = space
         self._add_walls()
@@ -105,6 +148,7 @@ class PymunkBackend:
         self._motors: list[pymunk.SimpleMotor] = []
         for arm in spec.arms:
             self._add_arm_joints(arm, [self._bodies[index[f"{arm.name}.link{i}"]] for i in range(3)])
+        self._motor_ptrs = [motor._constraint for motor in self._motors]  # Chipmunk's own, for `apply_action`
         self._shape_magnet: dict[pymunk.Shape, str] = {}
         self._add_magnet_sensors()
         self._touching: set[Pair] = set()
@@ -121,15 +165,17 @@ class PymunkBackend:
         self._connections: tuple[Pair, ...] = ()
 
     def _add_walls(self) -> None:
-        w, h, t = self.spec.arena.width, self.spec.arena.height, self.spec.arena.wall_thickness
-        r = t / 2
+        """Four static boxes whose inner faces are the arena's edges, ``wall_depth`` deep outward (the
+        drawn walls are ``wall_thickness``): a body pushed into a thin wall by a 50 N m arm can cross
+        its centre line within a substep and be pushed out on the far side; a deep box pushes back."""
+        w, h = self.spec.arena.width, self.spec.arena.height
+        d = max(self.options.wall_depth, self.spec.arena.wall_thickness)
         static = self._space.static_body
-        corners = [(-r, -r), (w + r, -r), (w + r, h + r), (-r, h + r)]
-        for a, b in zip(corners, corners[1:] + corners[:1], strict=True):
-            seg = pymunk.Segment(static, a, b, r)
-            seg.filter = pymunk.ShapeFilter(categories=WALL, mask=LINK | TOOL | TARGET)
-            seg.friction = 0.2
-            self._space.add(seg)
+        for x0, y0, x1, y1 in ((-d, -d, w + d, 0.0), (-d, h, w + d, h + d), (-d, 0.0, 0.0, h), (w, 0.0, w + d, h)):
+            box = pymunk.Poly(static, [(x0, y0), (x1, y0), (x1, y1), (x0, y1)])
+            box.filter = pymunk.ShapeFilter(categories=WALL, mask=LINK | TOOL | TARGET)
+            box.friction = 0.2
+            self._space.add(box)
 
     def _add_body_shapes(self, info: layout.BodyInfo, body: pymunk.Body) -> None:
         if info.kind == "link":
@@ -169,18 +215,25 @@ class PymunkBackend:
                 self._space.add(joint)
 
     def _add_arm_joints(self, arm, links: list[pymunk.Body]) -> None:
+        """Pivots, then joint limits, then motors, each from shoulder to wrist: Chipmunk solves
+        constraints in the order they were added, and this order tracks the commanded joint rates
+        best at few iterations (at 6 substeps and 10 iterations: a shoulder rate within 6% after two
+        control steps, against 12% when each joint's pivot, limit and motor come together)."""
         static = self._space.static_body
         parents = [static, links[0], links[1]]
+        pivots, limits, motors = [], [], []
         for i, (parent, child) in enumerate(zip(parents, links, strict=True)):
             length = arm.link_lengths[i]
             anchor_parent = arm.base if i == 0 else (arm.link_lengths[i - 1] / 2, 0.0)
             pivot = pymunk.PivotJoint(parent, child, anchor_parent, (-length / 2, 0.0))
             pivot.collide_bodies = False
-            limit = pymunk.RotaryLimitJoint(parent, child, arm.joint_lower[i], arm.joint_upper[i])
+            pivots.append(pivot)
+            limits.append(pymunk.RotaryLimitJoint(parent, child, arm.joint_lower[i], arm.joint_upper[i]))
             motor = pymunk.SimpleMotor(parent, child, 0.0)
             motor.max_force = arm.max_torque
-            self._space.add(pivot, limit, motor)
-            self._motors.append(motor)
+            motors.append(motor)
+        self._space.add(*pivots, *limits, *motors)
+        self._motors.extend(motors)
 
     def _add_magnet_sensors(self) -> None:
         groups = {name: i + 1 for i, name in enumerate(sorted({m.owner for m in self._magnets}))}
@@ -213,7 +266,8 @@ class PymunkBackend:
         self._read()
 
     def _read(self) -> None:
-        """Cache every body's (angle, x, y, vx, vy, omega) in one batched call, plus a zero row.
+        """Cache every body's (angle, x, y, vx, vy, omega) in one batched call, plus a zero row, and
+        the poses as (x, y, angle) rows. Each read makes new arrays: earlier reads stay as they were.
 
         Chipmunk lists the dynamic bodies in the order they were added, then the static body.
         """
@@ -223,20 +277,39 @@ class PymunkBackend:
         n = len(self._bodies)
         self._raw = np.zeros((n + 1, 6))
         self._raw[:n] = raw[:n]
+        self._poses = self._raw[:-1, [1, 2, 0]]
 
     # -- control --------------------------------------------------------------------------------
 
     def apply_action(self, commands: np.ndarray) -> None:
-        cmd = check_commands(commands, self._n_joints)
+        cmd = self._fast_commands(commands)
+        if cmd is None:
+            cmd = check_commands(commands, self._n_joints)
         self._commands = cmd
-        for motor, rate in zip(self._motors, (-cmd * self._max_speed).tolist(), strict=True):
-            motor.rate = rate  # Chipmunk drives b.w - a.w to -rate
+        set_rate = _cp.cpSimpleMotorSetRate  # what `SimpleMotor.rate = ...` calls, without the wrapper
+        for motor, rate in zip(self._motor_ptrs, (-cmd * self._max_speed).tolist(), strict=True):
+            set_rate(motor, rate)  # Chipmunk drives b.w - a.w to -rate
+
+    def _fast_commands(self, commands: object) -> np.ndarray | None:
+        """`check_commands` for the common case (a finite float64 array of the right shape) in two
+        numpy calls; None for anything else, which the full check handles."""
+        if type(commands) is not np.ndarray or commands.dtype != np.float64 or commands.shape != (self._n_joints,):
+            return None
+        if not math.isfinite(commands.sum()):  # NaN or inf (or a finite overflow: the full check decides)
+            return None
+        return np.minimum(np.maximum(commands, -1.0), 1.0)
 
     def step(self) -> None:
+        """Advance one control step: ``substeps`` calls of Chipmunk's ``cpSpaceStep``.
+
+        pymunk's `Space.step` adds only bookkeeping that this backend never needs during a step
+        (deferred adds and removals from callbacks, post-step callbacks, a check of the masses that
+        the spec has validated already)."""
         self._touched.clear()
         self._touched.update(self._touching)
+        space_step, space, dt = _cp.cpSpaceStep, self._space._space, self._dt
         for _ in range(self.options.substeps):
-            self._space.step(self._dt)
+            space_step(space, dt)
         self._time += self.spec.physics.control_dt
         self._read()
 
@@ -247,14 +320,15 @@ class PymunkBackend:
     # -- reads ----------------------------------------------------------------------------------
 
     def body_poses(self) -> np.ndarray:
-        return self._raw[:-1, [1, 2, 0]]
+        """Poses as of the last step, (n_bodies, 3); a new array after every step (do not modify)."""
+        return self._poses
 
     def body_velocities(self) -> np.ndarray:
         return self._raw[:-1, 3:6].copy()
 
     def joint_states(self) -> tuple[np.ndarray, np.ndarray]:
-        child, parent = self._raw[self._link_rows], self._raw[self._parent_rows]
-        return child[:, 0] - parent[:, 0], child[:, 5] - parent[:, 5]
+        angles, rates = (self._joint_map @ self._raw[:, (0, 5)]).T  # child - parent, exactly; new arrays
+        return angles, rates
 
     def magnet_contacts(self) -> set[Pair]:
         return self._touched | self._touching
@@ -274,11 +348,16 @@ class PymunkBackend:
         self._weld(key, relative_pose(poses[index[body_a]], poses[index[body_b]]))
 
     def _weld(self, key: Pair, rel: tuple[float, float, float]) -> None:
+        """Weld the bodies of magnets `key` so that b sits at `rel` (x, y, angle) in a's frame."""
         sites = {m.name: m for m in self._magnets}
-        body_a, body_b = self._body_of[sites[key[0]].body], self._body_of[sites[key[1]].body]
-        pivot = pymunk.PivotJoint(body_a, body_b, (rel[0], rel[1]), (0.0, 0.0))
+        site_a, site_b = sites[key[0]], sites[key[1]]
+        body_a, body_b = self._body_of[site_a.body], self._body_of[site_b.body]
+        anchor_a, anchor_b = weld_anchors(rel, site_a.offset, site_b.offset)
+        pivot = pymunk.PivotJoint(body_a, body_b, anchor_a, anchor_b)
         gear = pymunk.GearJoint(body_a, body_b, rel[2], 1.0)
-        pivot.collide_bodies = gear.collide_bodies = False
+        for joint in (pivot, gear):
+            joint.collide_bodies = False
+            joint.error_bias = self.options.weld_error_bias
         self._space.add(pivot, gear)
         self._welds[key] = (pivot, gear)
         self._weld_poses[key] = rel
@@ -301,6 +380,17 @@ class PymunkBackend:
     def close(self) -> None:
         self._closed = True
         self._welds.clear()
+
+
+def weld_anchors(
+    rel: tuple[float, float, float], offset_a: float, offset_b: float
+) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The weld pivot: the midpoint of the two magnet centres, in a's frame and in b's frame (metres),
+    for b at `rel` (x, y, angle) in a's frame and magnets at `offset_a` / `offset_b` along each body's x."""
+    c, s = math.cos(rel[2]), math.sin(rel[2])
+    mid_x, mid_y = (offset_a + rel[0] + c * offset_b) / 2, (rel[1] + s * offset_b) / 2
+    dx, dy = mid_x - rel[0], mid_y - rel[1]
+    return (mid_x, mid_y), (c * dx + s * dy, -s * dx + c * dy)
 
 
 # Collision callbacks are module-level functions over per-space data (no bound methods: a space

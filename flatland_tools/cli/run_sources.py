@@ -5,7 +5,9 @@ corrupt source, a bad config, or flags that contradict the run."""
 from __future__ import annotations
 
 import argparse
+import atexit
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +23,34 @@ from flatland_tools.cli.common import (
 
 FIXED_ON_RESUME = ("scene", "inputs", "backend", "seed", "ddqn")
 """Config fields a resumed run keeps: its networks, world, seeds and built manager depend on them."""
+
+
+HELD_LOCKS: list[Any] = []
+"""The run-directory locks this process holds (`release_locks` at the end of a command)."""
+
+
+def take_lock(out: Path, runs: Any) -> None:
+    """Become the one writer of `out` until `release_locks` (`runs.RunLock`), or exit 2."""
+    try:
+        lock = runs.RunLock(out).acquire()
+    except runs.RunLockedError as exc:
+        fail(str(exc))
+    HELD_LOCKS.append(lock)
+    atexit.register(lock.release)
+
+
+def release_locks() -> None:
+    while HELD_LOCKS:
+        HELD_LOCKS.pop().release()
+
+
+def start_run_dir(out: Path, config: Any, runs: Any, **origin: Any) -> None:
+    """Create `out` as this process's run directory: the lock, the scene's own copy, ``config.json``."""
+    out.mkdir(parents=True, exist_ok=True)
+    take_lock(out, runs)
+    _refuse_existing(out, runs)  # a trainer that started on the same --out a moment ago
+    digest = runs.store_scene(out, config.scene)
+    runs.write_json(out / runs.CONFIG, {**config.to_dict(), **origin, "scene_sha256": digest})
 
 
 def _refuse_existing(out: Path, runs: Any) -> None:
@@ -39,9 +69,54 @@ def new_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Any, Path]:
     out: Path = args.out or default_out(args, config)
     _refuse_existing(out, runs)
     trainer = _build(HRLTrainer, hierarchy_config(config))
-    out.mkdir(parents=True, exist_ok=True)
-    runs.write_json(out / runs.CONFIG, config.to_dict())
+    teacher = reused_teacher(config, runs) if config.pipeline.teacher_from else None
+    start_run_dir(out, config, runs)
+    if teacher is not None:
+        trainer = adopt_teacher(out, config, teacher, runs)
     return config, trainer, out
+
+
+TEACHER_STAGES = ("discover", "polish", "practice")
+
+
+def reused_teacher(config: Any, runs: Any) -> tuple[Path, Any, str]:
+    """(source run, its stage log, its teacher checkpoint name) of ``pipeline.teacher_from``; exit 2
+    unless that run finished its teacher's stages with this run's seed and hierarchy settings."""
+    from flatland_tools.agents.pipeline import TEACHER, StageLog, hierarchy_config
+
+    source = Path(config.pipeline.teacher_from)
+    if not (source / "stage.json").is_file():
+        fail(f"pipeline.teacher_from {source} is not a flatland-train run directory (no stage.json)")
+    try:
+        stages = StageLog.read(source)
+    except runs.RunDirError as exc:
+        fail(f"pipeline.teacher_from {source}: {exc}")
+    if not all(s in stages.finished for s in TEACHER_STAGES):
+        fail(f"pipeline.teacher_from {source} has not finished its teacher's stages {list(TEACHER_STAGES)}")
+    theirs, ours = hierarchy_config(run_config(source, runs)).to_dict(), hierarchy_config(config).to_dict()
+    differ = sorted(k for k in ours if k not in ("pipeline", "inputs") and ours[k] != theirs.get(k))
+    if differ:
+        fail(f"pipeline.teacher_from {source} was trained with other settings: {', '.join(differ)}")
+    name = TEACHER if (source / TEACHER).is_file() else runs.CHECKPOINT
+    return source, stages, name
+
+
+def adopt_teacher(out: Path, config: Any, teacher: tuple[Path, Any, str], runs: Any) -> Any:
+    """Start run `out` at distillation with the teacher of `teacher` (see `reused_teacher`)."""
+    from flatland_tools.agents.checkpoint import load_trainer
+    from flatland_tools.agents.pipeline import StageLog
+
+    source, stages, name = teacher
+    runs.atomic_write_bytes(out / runs.CHECKPOINT, (source / name).read_bytes())
+    if (source / runs.METRICS).is_file():
+        runs.atomic_write_bytes(out / runs.METRICS, (source / runs.METRICS).read_bytes())
+    log = StageLog(
+        stage="distill" if config.inputs != "state" else "evaluate",
+        finished={s: {**stages.finished[s], "reused_from": str(source)} for s in TEACHER_STAGES},
+        wall_s={s: stages.wall_s.get(s, 0.0) for s in TEACHER_STAGES},
+    )
+    log.write(out)
+    return load_trainer(runs.load_checkpoint(out), f"checkpoint {out / runs.CHECKPOINT}")
 
 
 def _build(make: Any, *args: Any) -> Any:
@@ -74,6 +149,7 @@ def resume_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Any, Path]:
     out: Path = args.out or default_out(args)
     if not (out / "stage.json").is_file():
         fail(f"cannot resume: {out} holds no pipeline run (no stage.json); start one without --resume")
+    take_lock(out, runs)
     config = run_config(out, runs)
     wrong = {k: v for k, v in explicit_settings(args).items() if getattr(config, k) != v}
     if wrong:
@@ -96,6 +172,8 @@ def resume_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Any, Path]:
 
         trainer.config = merge_config(trainer.config.to_dict(), overrides)
         runs.save_checkpoint(out, trainer_state_dict(trainer))  # the checkpoint and config.json agree from here on
+    scene = runs.run_scene(out, config.scene, warn=lambda m: print(m, file=sys.stderr))
+    config.scene = trainer.config.scene = scene
     return config, trainer, out
 
 
@@ -151,8 +229,7 @@ def init_from_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Any, Path]:
         trainer = init_trainer_from(state, hierarchy_config(config), f"checkpoint {source / name}")
     except (ValueError, KeyError, TypeError) as exc:
         fail(f"cannot start from {source}: {exc}")
-    out.mkdir(parents=True, exist_ok=True)
-    runs.write_json(out / runs.CONFIG, {**config.to_dict(), "init_from": str(source)})
+    start_run_dir(out, config, runs, init_from=str(source))
     return config, trainer, out
 
 
@@ -166,8 +243,7 @@ def train_flat_baseline(args: argparse.Namespace, runs: Any) -> None:
     _refuse_existing(out, runs)
     if (out / "flat_summary.json").exists():
         fail(f"{out} already holds a run; choose another --out")
-    out.mkdir(parents=True, exist_ok=True)
-    runs.write_json(out / runs.CONFIG, {**config.to_dict(), "baseline": "flat"})
+    start_run_dir(out, config, runs, baseline="flat")
     result = train_flat(config, total_steps=config.pipeline.budget_steps, eval_episodes=config.pipeline.test_episodes)
     runs.save_checkpoint(out, flat_checkpoint(config, result.pop("net")))
     runs.write_json(out / "flat_summary.json", result)

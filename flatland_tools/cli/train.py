@@ -3,12 +3,13 @@ its stages, writing metrics, checkpoints, the stage record, the sequence and the
 
 from __future__ import annotations
 
+import signal
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from flatland_tools.cli.run_sources import init_from_run, new_run, resume_run, train_flat_baseline
+from flatland_tools.cli.run_sources import init_from_run, new_run, release_locks, resume_run, train_flat_baseline
 from flatland_tools.cli.train_args import check_flags, train_parser
 
 
@@ -16,6 +17,15 @@ def train_main(argv: list[str] | None = None) -> None:
     """``flatland-train``: see ``--help``."""
     args = train_parser().parse_args(argv)
     check_flags(args)
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        _train(args)
+    finally:
+        release_locks()
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _train(args: Any) -> None:
     import torch
 
     from flatland_tools import runs
@@ -32,6 +42,11 @@ def train_main(argv: list[str] | None = None) -> None:
         config, trainer, out = new_run(args, runs)
     torch.set_num_threads(max(1, config.torch_threads))
     run_pipeline(config, trainer, out, args.resume, runs)
+
+
+def _terminate(signum: int, frame: object) -> None:
+    """SIGTERM ends a run as Ctrl-C does: saved, resumable, its child processes stopped."""
+    raise KeyboardInterrupt
 
 
 def run_pipeline(config: Any, trainer: Any, out: Path, resumed: bool, runs: Any) -> None:

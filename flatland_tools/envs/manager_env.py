@@ -16,6 +16,7 @@ import numpy as np
 from gymnasium import spaces
 
 from flatland_tools.envs.tool_env import FlatlandEnv
+from flatland_tools.spec.errors import short
 from flatland_tools.world import RELEASE, MacroStep, World
 
 Observe = Callable[[], dict[str, np.ndarray]]
@@ -81,15 +82,19 @@ class ManagerEnv(FlatlandEnv):
         return np.asarray(self.world.abstract_state(), dtype=np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed)
+        self._begin_reset(seed, options)
         self.world.reset(self.np_random)
         self._macro_count = 0
         self._primitive_count = 0
         return self._obs(), self._info(None, False, 0)
 
     def step(self, action: Any):
-        if not self.action_space.contains(action if isinstance(action, int | np.integer) else np.int64(-1)):
-            raise ValueError(f"manager action must be an integer in [0, {self.action_space.n - 1}], got {action!r}")
+        self._begin_step()
+        if isinstance(action, bool | np.bool_):  # True is not macro-step 1
+            raise TypeError(f"manager action must be an integer, not a bool, got {action!r}")
+        if not isinstance(action, int | np.integer) or not 0 <= int(action) < self.action_space.n:
+            top = self.action_space.n - 1
+            raise ValueError(f"manager action must be an integer in [0, {top}], got {short(action)}")
         macro = self.macro_steps[int(action)]
         steps = self.run_macro_step(macro)
         self._macro_count += 1
@@ -99,6 +104,7 @@ class ManagerEnv(FlatlandEnv):
             self._macro_count >= self.max_macro_steps or self._primitive_count >= self.max_primitive_steps
         )
         reward = self.goal_reward if done else 0.0
+        self._end_step(done, truncated)
         return self._obs(), reward, done, truncated, self._info(macro, success, steps)
 
     def run_macro_step(self, macro: MacroStep) -> int:

@@ -26,6 +26,8 @@ class SubtaskEnv(FlatlandEnv):
     A release macro-step succeeds on its first step whatever the action.
     """
 
+    RESET_OPTIONS = ("start_index",)
+
     def __init__(
         self,
         *args: Any,
@@ -60,7 +62,7 @@ class SubtaskEnv(FlatlandEnv):
         self.start_states = [s.copy() for s in states]
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed)
+        self._begin_reset(seed, options)
         if self.start_states:
             pick = self._start_index(options)
             self.world.set_state(self.start_states[pick])
@@ -89,6 +91,7 @@ class SubtaskEnv(FlatlandEnv):
         return int(index)
 
     def step(self, action: Any):
+        self._begin_step()
         cmd = self._check_action(action)
         if self.macro_step.kind == RELEASE:
             self.world.release(self.macro_step.a)
@@ -103,6 +106,7 @@ class SubtaskEnv(FlatlandEnv):
             reward += self.approach_scale * (self._approach - approach)
             self._approach = approach
         truncated = not success and self._steps >= self.max_steps
+        self._end_step(success, truncated)
         if self.render_mode == "human":
             self.render()
         return self.observer.observe(), float(reward), success, truncated, self._info()

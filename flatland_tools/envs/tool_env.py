@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ClosedEnvironmentError, ResetNeeded
 
 from flatland_tools.backends.base import check_commands
 from flatland_tools.envs.observation import Observer
@@ -19,11 +21,17 @@ from flatland_tools.world import World
 class FlatlandEnv(gym.Env):
     """Shared plumbing: scene and backend resolution, observation, rendering, action checks.
 
-    NaN or infinite actions, or actions of the wrong shape, raise ``ValueError`` (never silently
-    clipped into the physics); finite actions outside [-1, 1] are clipped.
+    NaN or infinite actions, or actions of the wrong shape, raise ``ValueError``; boolean or string
+    actions raise ``TypeError`` (never silently turned into numbers); finite actions outside [-1, 1]
+    are clipped. ``reset(options=...)`` takes a dict of the keys in `RESET_OPTIONS` (``TypeError``
+    for a non-dict, ``ValueError`` naming the valid keys for others). Stepping after an episode ended
+    (terminated or truncated) raises gymnasium's ``ResetNeeded``; any call but ``close()`` after
+    ``close()`` raises gymnasium's ``ClosedEnvironmentError``; ``close()`` may be called twice.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
+    RESET_OPTIONS: ClassVar[tuple[str, ...]] = ()
+    """The keys ``reset(options=...)`` accepts."""
 
     def __init__(
         self,
@@ -45,12 +53,38 @@ class FlatlandEnv(gym.Env):
         self._video_renderer: SchematicRenderer | None = None
         self._window: HumanWindow | None = None
         self._closed = False
+        self._ended: str | None = None  # "terminated"/"truncated" once the episode is over
 
     def _check_action(self, action: Any) -> np.ndarray:
         assert isinstance(self.action_space, spaces.Box)
         return check_commands(action, self.action_space.shape[0])
 
+    def _begin_reset(self, seed: int | None, options: Any) -> None:
+        """Checks every ``reset`` runs first: open, options valid; then seeds ``np_random``."""
+        self._require_open()
+        check_options(type(self).__name__, options, self.RESET_OPTIONS)
+        gym.Env.reset(self, seed=seed)
+        self._ended = None
+
+    def _begin_step(self) -> None:
+        """Checks every ``step`` runs first: open, and the episode not over."""
+        self._require_open()
+        if self._ended is not None:
+            raise ResetNeeded(
+                f"{type(self).__name__}: this episode has ended ({self._ended}=True); call reset() before step()"
+            )
+
+    def _end_step(self, terminated: bool, truncated: bool) -> None:
+        """Record whether the step just taken ended the episode."""
+        if terminated or truncated:
+            self._ended = "terminated" if terminated else "truncated"
+
+    def _require_open(self) -> None:
+        if self._closed:
+            raise ClosedEnvironmentError(f"{type(self).__name__} is closed; make a new environment")
+
     def render(self) -> np.ndarray | None:
+        self._require_open()
         if self.render_mode is None:
             return None
         if self._video_renderer is None:
@@ -89,12 +123,13 @@ class ToolEnv(FlatlandEnv):
         self._steps = 0
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed)
+        self._begin_reset(seed, options)
         self.world.reset(self.np_random)
         self._steps = 0
         return self.observer.observe(), self._info()
 
     def step(self, action: Any):
+        self._begin_step()
         cmd = self._check_action(action)
         n = self.world.n_joints
         if self.release_actions:
@@ -105,6 +140,7 @@ class ToolEnv(FlatlandEnv):
         self._steps += 1
         success = self.world.target_in_goal()
         truncated = not success and self._steps >= self.max_steps
+        self._end_step(success, truncated)
         if self.render_mode == "human":
             self.render()
         return self.observer.observe(), float(success), success, truncated, self._info()
@@ -115,3 +151,16 @@ class ToolEnv(FlatlandEnv):
             "abstract_state": self.world.abstract_state(),
             "steps": self._steps,
         }
+
+
+def check_options(env: str, options: Any, valid: tuple[str, ...]) -> None:
+    """Raise ``TypeError`` unless `options` is None or a mapping, ``ValueError`` for keys not in `valid`."""
+    if options is None:
+        return
+    if not isinstance(options, Mapping):
+        raise TypeError(f"{env}.reset options must be a dict or None, got {type(options).__name__}")
+    unknown = [k for k in options if k not in valid]
+    if unknown:
+        shown = ", ".join(repr(k)[:40] for k in unknown[:5])
+        accepted = f"valid keys are {list(valid)}" if valid else "it takes no options"
+        raise ValueError(f"{env}.reset got unknown option(s) {shown}; {accepted}")

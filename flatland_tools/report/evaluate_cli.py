@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from flatland_tools import runs
+from flatland_tools.spec.layout_ranges import TEST
 
 
 class RandomWorker:
@@ -80,7 +81,12 @@ def _parser() -> argparse.ArgumentParser:
         "--camera", choices=("schematic", "native"), default="schematic", help="native needs the pybullet backend"
     )
     p.add_argument("--episodes", type=int, default=100, help="seeded layouts per agent")
-    p.add_argument("--seed", type=int, default=1000, help="layout of episode i is seed + i")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=TEST.seed(0),
+        help=f"layout of episode i is seed + i (default {TEST.seed(0)}: the test layouts, which no training reads)",
+    )
     p.add_argument("--out", type=Path, default=Path("evals/latest"), help="output folder (not inside a run dir)")
     p.add_argument(
         "--retries",
@@ -184,7 +190,10 @@ def _load_hierarchical(run_dir: Path, state: dict[str, Any]) -> Any:
         if shape_mismatch(state["config"], listed):
             trained = trained_with(state["config"])
             raise ValueError(f"{source} was trained with {trained} but {path} says {trained_with(listed)}")
-    return load_trainer(state, source)
+    trainer = load_trainer(state, source)
+    if path.is_file():  # the run's own copy of its scene, not the file it started from
+        trainer.config.scene = runs.run_scene(run_dir, listed["scene"], warn=lambda m: print(m, file=sys.stderr))
+    return trainer
 
 
 def _unique(name: str, run_dir: Path, taken: set[str]) -> str:

@@ -38,7 +38,7 @@ def paper_t_tool() -> SceneSpec:
             jitter=Jitter(x=0.03, y=0.05, angle=20 * DEG),
         ),
     )
-    target = TargetSpec(size=0.08, mass=0.5, position=(0.90, 0.99), jitter=Jitter(x=0.05, y=0.003))
+    target = TargetSpec(size=0.08, mass=0.5, position=(0.90, 0.99), jitter=Jitter(x=0.05, y=0.003), needs_tool=True)
     # The arena is taller than the paper's 1.8 : 1 so that the target sits under the top wall where
     # only the T (held 0.35 m below its crossbar) can hook it; frames keep the arena's aspect.
     arena = ArenaSpec(height=1.10)
@@ -59,7 +59,7 @@ def single_stick() -> SceneSpec:
             jitter=Jitter(x=0.03, y=0.05, angle=15 * DEG),
         ),
     )
-    target = TargetSpec(position=(0.90, 0.86), jitter=Jitter(x=0.15, y=0.02))
+    target = TargetSpec(position=(0.90, 0.86), jitter=Jitter(x=0.15, y=0.02), needs_tool=True)
     return SceneSpec(name="single_stick", arms=arms, tools=tools, target=target)
 
 

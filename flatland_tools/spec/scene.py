@@ -1,7 +1,9 @@
 """The scene specification: frozen, engine-free dataclasses in SI units.
 
 Every field is validated on construction; an invalid value raises `SpecError`
-naming the field path (e.g. ``tools[1].length``) and the valid range.
+naming the field path (e.g. ``tools[1].length``) and the valid range. After the
+fields, `flatland_tools.spec.physical` checks the scene as a whole (a control step
+and motors the solvers stay stable at, bodies inside the walls at reset, reach).
 
 Conventions (shared by both backends and by ``world.py``):
 
@@ -18,20 +20,37 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields
 
+from flatland_tools.spec.errors import SpecError, short
+from flatland_tools.spec.physical import MAX_CONTROL_DT, check_scene
+
+__all__ = ["SpecError"]  # re-exported: the spec's one error type
+
 Vec2 = tuple[float, float]
 Colour = tuple[int, int, int]
 
 
-class SpecError(ValueError):
-    """A scene field has an invalid value; the message names the field."""
+MAX_NAME = 64
+"""Longest arm, tool or scene name, characters."""
 
 
 def _check_range(path: str, value: float, lo: float, hi: float, *, open_lo: bool = False) -> None:
-    if not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise SpecError(f"{path} must be a finite number, got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not _finite(value):
+        raise SpecError(f"{path} must be a finite number, got {short(value)}")
     if (value <= lo if open_lo else value < lo) or value > hi:
         bracket = "(" if open_lo else "["
-        raise SpecError(f"{path} must be in {bracket}{lo}, {hi}], got {value!r}")
+        raise SpecError(f"{path} must be in {bracket}{lo}, {hi}], got {short(value)}")
+
+
+def _finite(value: float) -> bool:
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an int too large for a float
+        return False
+
+
+def _check_name(path: str, value: str) -> None:
+    if not isinstance(value, str) or not value.isidentifier() or len(value) > MAX_NAME:
+        raise SpecError(f"{path} must be an identifier-like string of <= {MAX_NAME} characters, got {short(value)}")
 
 
 def _check_positive(path: str, value: float) -> None:
@@ -40,17 +59,17 @@ def _check_positive(path: str, value: float) -> None:
 
 def _check_vec(path: str, value: tuple, n: int) -> None:
     if not isinstance(value, tuple) or len(value) != n:
-        raise SpecError(f"{path} must be a tuple of {n} numbers, got {value!r}")
+        raise SpecError(f"{path} must be a tuple of {n} numbers, got {short(value)}")
     for i, v in enumerate(value):
         _check_range(f"{path}[{i}]", v, -math.inf, math.inf)
 
 
 def _check_colour(path: str, value: tuple) -> None:
     if not isinstance(value, tuple) or len(value) != 3:
-        raise SpecError(f"{path} must be an (r, g, b) tuple, got {value!r}")
+        raise SpecError(f"{path} must be an (r, g, b) tuple, got {short(value)}")
     for i, c in enumerate(value):
-        if not isinstance(c, int) or not 0 <= c <= 255:
-            raise SpecError(f"{path}[{i}] must be an integer in [0, 255], got {c!r}")
+        if isinstance(c, bool) or not isinstance(c, int) or not 0 <= c <= 255:
+            raise SpecError(f"{path}[{i}] must be an integer in [0, 255], got {short(c)}")
 
 
 @dataclass(frozen=True)
@@ -117,8 +136,7 @@ class ArmSpec:
         return float(sum(self.link_lengths))
 
     def validate(self, path: str) -> None:
-        if not isinstance(self.name, str) or not self.name.isidentifier():
-            raise SpecError(f"{path}.name must be an identifier-like string, got {self.name!r}")
+        _check_name(f"{path}.name", self.name)
         _check_vec(f"{path}.base", self.base, 2)
         for key in ("link_lengths", "link_masses", "joint_lower", "joint_upper", "initial_angles"):
             _check_vec(f"{path}.{key}", getattr(self, key), 3)
@@ -130,8 +148,8 @@ class ArmSpec:
             _check_range(f"{path}.joint_upper[{i}]", hi, lo, math.pi)
             _check_range(f"{path}.initial_angles[{i}]", self.initial_angles[i], lo, hi)
         _check_range(f"{path}.link_width", self.link_width, 0.001, 1.0)
-        _check_positive(f"{path}.max_speed", self.max_speed)
-        _check_positive(f"{path}.max_torque", self.max_torque)
+        _check_range(f"{path}.max_speed", self.max_speed, 0.0, 100.0, open_lo=True)
+        _check_range(f"{path}.max_torque", self.max_torque, 0.0, 1e4, open_lo=True)
 
 
 @dataclass(frozen=True)
@@ -156,19 +174,18 @@ class ToolSpec:
     """Randomisation of the initial pose."""
 
     def validate(self, path: str) -> None:
-        if not isinstance(self.name, str) or not self.name.isidentifier():
-            raise SpecError(f"{path}.name must be an identifier-like string, got {self.name!r}")
+        _check_name(f"{path}.name", self.name)
         _check_range(f"{path}.length", self.length, 0.01, 10.0)
         _check_range(f"{path}.width", self.width, 0.001, 1.0)
         _check_range(f"{path}.mass", self.mass, 0.001, 1000.0)
         _check_vec(f"{path}.position", self.position, 2)
         _check_range(f"{path}.angle", self.angle, -2 * math.pi, 2 * math.pi)
         if not isinstance(self.magnets, tuple) or not 1 <= len(self.magnets) <= 8:
-            raise SpecError(f"{path}.magnets must be a tuple of 1 to 8 fractions, got {self.magnets!r}")
+            raise SpecError(f"{path}.magnets must be a tuple of 1 to 8 fractions, got {short(self.magnets)}")
         for i, m in enumerate(self.magnets):
             _check_range(f"{path}.magnets[{i}]", m, -0.5, 0.5)
         if len(set(self.magnets)) != len(self.magnets):
-            raise SpecError(f"{path}.magnets must be distinct, got {self.magnets!r}")
+            raise SpecError(f"{path}.magnets must be distinct, got {short(self.magnets)}")
         self.jitter.validate(f"{path}.jitter")
 
 
@@ -186,6 +203,8 @@ class TargetSpec:
     """Centre at reset (before jitter), metres."""
     jitter: Jitter = field(default_factory=lambda: Jitter(x=0.10, y=0.02))
     """Randomisation of the initial pose."""
+    needs_tool: bool = False
+    """The target starts out of reach of every bare hand in every layout (checked), so a tool is needed."""
 
     def validate(self, path: str) -> None:
         _check_range(f"{path}.size", self.size, 0.005, 10.0)
@@ -193,6 +212,8 @@ class TargetSpec:
         _check_range(f"{path}.friction", self.friction, 0.0, 10.0)
         _check_vec(f"{path}.position", self.position, 2)
         self.jitter.validate(f"{path}.jitter")
+        if not isinstance(self.needs_tool, bool):
+            raise SpecError(f"{path}.needs_tool must be true or false, got {short(self.needs_tool)}")
 
 
 @dataclass(frozen=True)
@@ -224,7 +245,7 @@ class MagnetRules:
         _check_range(f"{path}.release_separation", self.release_separation, 0.0, 100.0)
         for name in ("hand_tool", "tool_tool"):
             if not isinstance(getattr(self, name), bool):
-                raise SpecError(f"{path}.{name} must be true or false")
+                raise SpecError(f"{path}.{name} must be true or false, got {short(getattr(self, name))}")
 
 
 @dataclass(frozen=True)
@@ -232,14 +253,14 @@ class PhysicsSpec:
     """Engine-neutral physics; substeps and solver iterations live in each backend's options."""
 
     control_dt: float = 0.1
-    """Duration of one control step, seconds."""
+    """Duration of one control step, seconds (at most 0.1: see `flatland_tools.spec.physical`)."""
     table_friction: float = 0.4
     """Coefficient of friction between tools/links and the table, dimensionless."""
     gravity: float = 9.81
     """Gravity (pulls bodies onto the table; sets top-down friction forces), m/s^2."""
 
     def validate(self, path: str) -> None:
-        _check_range(f"{path}.control_dt", self.control_dt, 0.001, 10.0)
+        _check_range(f"{path}.control_dt", self.control_dt, 0.001, MAX_CONTROL_DT)
         _check_range(f"{path}.table_friction", self.table_friction, 0.0, 10.0)
         _check_range(f"{path}.gravity", self.gravity, 0.0, 1000.0)
 
@@ -263,8 +284,8 @@ class RenderSpec:
     def validate(self, path: str) -> None:
         for name in ("width", "height"):
             value = getattr(self, name)
-            if not isinstance(value, int) or not 8 <= value <= 4096:
-                raise SpecError(f"{path}.{name} must be an integer in [8, 4096], got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, int) or not 8 <= value <= 4096:
+                raise SpecError(f"{path}.{name} must be an integer in [8, 4096], got {short(value)}")
         for name in ("background", "wall", "arm", "tool", "target", "magnet", "goal"):
             _check_colour(f"{path}.{name}", getattr(self, name))
 
@@ -287,42 +308,51 @@ class SceneSpec:
         self.validate()
 
     def validate(self) -> None:
-        """Raise `SpecError` naming the first invalid field."""
-        if not isinstance(self.name, str) or not self.name:
-            raise SpecError(f"name must be a non-empty string, got {self.name!r}")
+        """Raise `SpecError` naming the first invalid field (fields first, then the physics as a whole)."""
+        self._check_types()
         self.arena.validate("arena")
-        if not isinstance(self.arms, tuple) or not 1 <= len(self.arms) <= 4:
-            raise SpecError(f"arms must be a tuple of 1 to 4 ArmSpec, got {len(self.arms)} arms")
-        if not isinstance(self.tools, tuple) or len(self.tools) > 8:
-            raise SpecError("tools must be a tuple of at most 8 ToolSpec")
-        names: set[str] = {"target"}
-        for i, arm in enumerate(self.arms):
-            arm.validate(f"arms[{i}]")
-            if arm.name in names:
-                raise SpecError(f"arms[{i}].name {arm.name!r} is used twice")
-            names.add(arm.name)
-            self._check_inside(f"arms[{i}].base", arm.base)
-        for i, tool in enumerate(self.tools):
-            tool.validate(f"tools[{i}]")
-            if tool.name in names:
-                raise SpecError(f"tools[{i}].name {tool.name!r} is used twice")
-            names.add(tool.name)
-            self._check_inside(f"tools[{i}].position", tool.position)
-        self.target.validate("target")
-        self._check_inside("target.position", self.target.position)
+        self._check_bodies()
         self.goal.validate("goal")
         if self.goal.y_max >= self.arena.height:
-            raise SpecError(f"goal.y_max must be below arena.height={self.arena.height}, got {self.goal.y_max}")
+            raise SpecError(f"goal.y_max must be below arena.height={self.arena.height}, got {short(self.goal.y_max)}")
         self.magnets.validate("magnets")
         self.physics.validate("physics")
         self.render.validate("render")
+        check_scene(self)
+
+    def _check_types(self) -> None:
+        if not isinstance(self.name, str) or not self.name or len(self.name) > 4 * MAX_NAME:
+            raise SpecError(f"name must be a non-empty string of <= {4 * MAX_NAME} characters, got {short(self.name)}")
+        if not isinstance(self.arms, tuple) or not 1 <= len(self.arms) <= 4:
+            raise SpecError(f"arms must be a tuple of 1 to 4 ArmSpec, got {short(self.arms)}")
+        if not isinstance(self.tools, tuple) or len(self.tools) > 8:
+            raise SpecError(f"tools must be a tuple of at most 8 ToolSpec, got {short(self.tools)}")
+        for key, cls in (("arms", ArmSpec), ("tools", ToolSpec)):
+            for i, item in enumerate(getattr(self, key)):
+                if not isinstance(item, cls):
+                    raise SpecError(f"{key}[{i}] must be a {cls.__name__}, got {short(item)}")
+        for key, cls in _PARTS:
+            if not isinstance(getattr(self, key), cls):
+                raise SpecError(f"{key} must be a {cls.__name__}, got {short(getattr(self, key))}")
+
+    def _check_bodies(self) -> None:
+        names: set[str] = {"target"}
+        for key, items in (("arms", self.arms), ("tools", self.tools)):
+            for i, item in enumerate(items):
+                item.validate(f"{key}[{i}]")
+                if item.name in names:
+                    raise SpecError(f"{key}[{i}].name {item.name!r} is used twice")
+                names.add(item.name)
+                where, point = ("base", item.base) if key == "arms" else ("position", item.position)
+                self._check_inside(f"{key}[{i}].{where}", point)
+        self.target.validate("target")
+        self._check_inside("target.position", self.target.position)
 
     def _check_inside(self, path: str, point: Vec2) -> None:
         x, y = point
         if not (0.0 <= x <= self.arena.width and 0.0 <= y <= self.arena.height):
-            raise SpecError(
-                f"{path} must lie inside the arena [0, {self.arena.width}] x [0, {self.arena.height}], got {point!r}"
-            )
+            arena = f"[0, {self.arena.width}] x [0, {self.arena.height}]"
+            raise SpecError(f"{path} must lie inside the arena {arena}, got {short(point)}")
 
     def arm(self, name: str) -> ArmSpec:
         """The arm called `name`."""
@@ -339,6 +369,14 @@ class SceneSpec:
         raise KeyError(f"no tool {name!r}; tools are {[t.name for t in self.tools]}")
 
 
+_PARTS = (
+    ("arena", ArenaSpec),
+    ("target", TargetSpec),
+    ("goal", GoalSpec),
+    ("magnets", MagnetRules),
+    ("physics", PhysicsSpec),
+    ("render", RenderSpec),
+)
 SPEC_CLASSES = (Jitter, ArenaSpec, ArmSpec, ToolSpec, TargetSpec, GoalSpec, MagnetRules, PhysicsSpec, RenderSpec)
 
 

@@ -33,9 +33,10 @@ def test_retries_recover_failures_that_left_the_abstract_state_unchanged() -> No
     config = profile_config("smoke", inputs="state")
     plan = t_tool_plan(resolve_scene(config.scene))
     idle_first = lambda world: IdleFirst(world)  # noqa: E731 (ManagerEnv builds it on its own world)
-    strict = evaluate_sequence(config, plan, idle_first, episodes=2, seed=5, max_worker_steps=100)
+    # layouts 6 and 7: the oracle solves them after an idle attempt (it solves 96 of 100 first time)
+    strict = evaluate_sequence(config, plan, idle_first, episodes=2, seed=6, max_worker_steps=100)
     assert strict.overall_success == 0.0
-    retried = evaluate_sequence(config, plan, idle_first, episodes=2, seed=5, max_worker_steps=300, retries=1)
+    retried = evaluate_sequence(config, plan, idle_first, episodes=2, seed=6, max_worker_steps=300, retries=1)
     assert retried.overall_success == 1.0 and retried.retries == 1
     for episode in retried.per_episode:  # each worked macro-step failed once, then succeeded
         attempts = [r for r in episode["macro_steps"] if r["attempt"] == 1]

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from flatland_tools.backends import BACKENDS, BackendState, initial_state, make_backend
-from flatland_tools.backends.base import relative_pose
+from flatland_tools.backends.base import check_state, relative_pose
 from flatland_tools.spec import Layout, nominal_layout, paper_t_tool, sample_layout, single_stick
 from flatland_tools.spec import layout as scene_layout
 from flatland_tools.spec.kinematics import hand_position, link_poses
@@ -131,7 +131,10 @@ def test_commanded_joint_moves_at_max_speed(backend_name: str, joint: int, sign:
     angles, rates = backend.joint_states()
     speed = SPEC.arms[joint // 3].max_speed
     moved = angles - before
-    assert moved[joint] == pytest.approx(sign * speed * 2 * SPEC.physics.control_dt, rel=0.05)
+    # pymunk's motor drives the rate from the first substep on, but positions move from the second
+    # (Chipmunk integrates positions before it solves velocities): one substep less of motion
+    substep = SPEC.physics.control_dt / backend.options.substeps if backend_name == "pymunk" else 0.0
+    assert moved[joint] == pytest.approx(sign * speed * (2 * SPEC.physics.control_dt - substep), rel=0.05)
     assert rates[joint] == pytest.approx(sign * speed, rel=0.02)
     others = np.delete(moved, joint)
     assert np.all(np.abs(others) < 0.02)
@@ -350,3 +353,18 @@ def test_render_native(backend_name: str) -> None:
     r = SPEC.render
     assert {r.background, r.wall, r.arm, r.tool, r.target, r.magnet, r.goal} <= colours
     backend.close()
+
+
+# -- states on the way in ------------------------------------------------------------------------------
+
+
+def test_states_the_engines_make_pass_the_state_check(backend_name: str) -> None:
+    """`check_state` (what `World.set_state` runs first) accepts every state a backend produces."""
+    rng = np.random.default_rng(5)
+    world = world_at(SPEC, backend_name, held_layout(SPEC))
+    for i in range(60):
+        if i % 20 == 0:
+            world.set_state(WorldState(random_consistent_state(SPEC, rng)))
+        world.step(rng.uniform(-1, 1, 6))
+        check_state(world.get_state().backend, SPEC)
+    world.close()

@@ -158,3 +158,59 @@ def test_sampling_is_seeded() -> None:
 def test_a_general_scene_builds() -> None:
     spec = SceneSpec(name="three_tools", arms=(ArmSpec(),), tools=(ToolSpec(name="a"), ToolSpec(name="b")))
     assert len(layout.bodies(spec)) == 3 + 2 + 1
+
+
+# -- physical validation (flatland_tools/spec/physical.py) ---------------------------------------------
+
+
+def _physics(spec: SceneSpec, **changes) -> SceneSpec:
+    return dataclasses.replace(spec, physics=dataclasses.replace(spec.physics, **changes))
+
+
+def _arms(spec: SceneSpec, **changes) -> SceneSpec:
+    return dataclasses.replace(spec, arms=tuple(dataclasses.replace(a, **changes) for a in spec.arms))
+
+
+@pytest.mark.parametrize("name", sorted(PRESETS))
+def test_presets_sit_inside_the_stable_ranges(name: str) -> None:
+    spec = PRESETS[name]()
+    _physics(spec, control_dt=0.1)  # the paper's step is the longest stable one
+    _physics(spec, control_dt=0.05)
+    fast = tuple(dataclasses.replace(a, max_speed=3.0) for a in spec.arms)
+    dataclasses.replace(spec, arms=fast, physics=dataclasses.replace(spec.physics, control_dt=0.05))  # fine, ...
+    with pytest.raises(SpecError, match=r"arms\[0\]\.max_speed x physics\.control_dt must be at most 0\.15 rad"):
+        _arms(spec, max_speed=3.0)  # ... not at 0.1 s
+    with pytest.raises(SpecError, match=r"physics\.control_dt must be in \[0\.001, 0\.1\]"):
+        _physics(spec, control_dt=0.1001)
+    with pytest.raises(SpecError, match=r"arms\[0\]\.max_torque must be at most"):
+        _arms(spec, max_torque=150.0)
+
+
+def test_bare_reach_is_checked_only_where_the_scene_asks() -> None:
+    spec = paper_t_tool()
+    near = dataclasses.replace(spec.target, position=(0.90, 0.60), needs_tool=False)
+    assert dataclasses.replace(spec, target=near).target.position == (0.90, 0.60)
+    with pytest.raises(SpecError, match=r"out of reach of every bare hand \(target\.needs_tool is true\)"):
+        dataclasses.replace(spec, target=dataclasses.replace(near, needs_tool=True))
+
+
+def test_a_tool_turned_by_its_jitter_must_stay_inside() -> None:
+    spec = paper_t_tool()
+    stem = spec.tool("stem")
+    with pytest.raises(SpecError, match=r"tools\[0\] must start inside the arena .* reaches y=-"):
+        dataclasses.replace(spec, tools=(dataclasses.replace(stem, position=(0.4, 0.1), angle=1.2), spec.tools[1]))
+
+
+def test_loader_errors_are_one_short_line_naming_the_file(tmp_path: Path) -> None:
+    path = tmp_path / "big.json"
+    path.write_text(" " * 2_000_000)
+    with pytest.raises(SpecError, match=r"^scene file '.*big\.json': it is over the 1000000-byte limit"):
+        load(path)
+    path = tmp_path / "utf16.toml"
+    path.write_bytes(dumps(paper_t_tool(), "toml").encode("utf-16"))
+    with pytest.raises(SpecError, match=r"utf16\.toml': scene is UTF-16 text; save it as UTF-8$"):
+        load(path)
+    with pytest.raises(SpecError, match="integer of over 4300 digits"):
+        loads('{"schema_version": ' + "1" * 5000 + "}")
+    with pytest.raises(SpecError, match=r"schema_version must be 1 \(an integer\), got True"):
+        loads('{"schema_version": true}')
