@@ -8,6 +8,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export BIN=${BIN:-$PWD/.venv/bin}
+export PYTHONPATH=$PWD  # this checkout's code, even with another checkout's virtual environment
 out=${1:?usage: scripts/preregistered.sh RUNS_DIR [SEED ...]}
 shift
 seeds=${*:-0 1 2 3 4}
