@@ -4,4 +4,8 @@ Data flow: ``spec`` (scene data) -> ``backends`` (engines) -> ``world`` (salient
 -> ``envs`` (gymnasium) -> ``agents`` (PPO workers, DDQN manager) -> ``cli`` / ``report``.
 """
 
+from flatland_tools.registration import register_envs
+
 __version__ = "0.1.0"
+
+register_envs()

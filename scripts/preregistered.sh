@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The pre-registered seeds of docs/preregistration.md, two at a time (one core each): for each seed,
-# the vision + proprio pipeline, then the vision pipeline reusing that run's state teacher.
+# The pre-registered seeds of docs/preregistration.md, two at a time (one core each): every seed's
+# vision + proprio pipeline, then every seed's vision pipeline reusing that run's state teacher.
 #   bash scripts/preregistered.sh RUNS_DIR [SEED ...]      (default seeds 0 1 2 3 4)
 # BIN (default .venv/bin of this checkout) holds flatland-train: run a frozen copy of the code
 # (git worktree) with the main checkout's virtual environment, e.g.
@@ -14,12 +14,15 @@ shift
 seeds=${*:-0 1 2 3 4}
 export SDL_VIDEODRIVER=dummy
 mkdir -p "$out"
-one_seed() {
-  local seed=$1 out=$2
-  "$BIN/flatland-train" --profile quick --seed "$seed" --out "$out/vp-s$seed" > "$out/vp-s$seed.log" 2>&1 || true
-  printf '{"pipeline": {"teacher_from": "%s"}}\n' "$out/vp-s$seed" > "$out/v-s$seed.json"
-  "$BIN/flatland-train" --profile quick --seed "$seed" --inputs vision --config "$out/v-s$seed.json" \
-    --out "$out/v-s$seed" > "$out/v-s$seed.log" 2>&1 || true
+vp() {  # the vision + proprio pipeline of seed $1
+  "$BIN/flatland-train" --profile quick --seed "$1" --out "$2/vp-s$1" > "$2/vp-s$1.log" 2>&1 || true
 }
-export -f one_seed
-printf '%s\n' $seeds | xargs -P 2 -I{} bash -c 'one_seed {} '"$out"
+v() {  # the vision pipeline of seed $1, reusing that seed's state teacher
+  printf '{"pipeline": {"teacher_from": "%s"}}\n' "$2/vp-s$1" > "$2/v-s$1.json"
+  "$BIN/flatland-train" --profile quick --seed "$1" --inputs vision --config "$2/v-s$1.json" \
+    --out "$2/v-s$1" > "$2/v-s$1.log" 2>&1 || true
+}
+export -f vp v
+# every vision + proprio run first, then the vision runs
+printf '%s\n' $seeds | xargs -P 2 -I{} bash -c 'vp {} '"$out"
+printf '%s\n' $seeds | xargs -P 2 -I{} bash -c 'v {} '"$out"

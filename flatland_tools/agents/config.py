@@ -30,18 +30,18 @@ class PipelineConfig:
     """A finished run directory (same seed and hierarchy settings, any inputs) whose state teacher
     this run reuses instead of training its own: its discover, polish and practice stages (and
     their wall-clock) are taken over, and this run starts at distillation. Empty: train one."""
-    budget_steps: int = 10_000_000
+    budget_steps: int = 5_000_000
     """Env steps the hierarchy's stages (discovery, polish, practice) may use in all."""
-    discover_steps: int = 6_000_000
+    discover_steps: int = 3_000_000
     """Env steps discovery may use at most (the rest of `budget_steps` is polish's and practice's)."""
     stop_at_way_home: bool = True
     """Discovery ends at the first decision that brings the target home (False: it runs all
     `HRLConfig.iterations` decisions, as the paper's training does)."""
-    polish_rounds: int = 60
+    polish_rounds: int = 40
     """Chained polish rounds along the plan at most (each from k fresh training layouts)."""
-    practice_rounds: int = 20
+    practice_rounds: int = 10
     """Practice rounds at most (polish in which every worker along the plan trains a chunk)."""
-    validate_every: int = 5
+    validate_every: int = 3
     """Polish or practice rounds between validations (the best validated state is kept)."""
     validation_episodes: int = 50
     """Validation layouts per measurement (`VALIDATION` range)."""
@@ -49,7 +49,7 @@ class PipelineConfig:
     """A phase ends early once a validation measures at least this success (fraction)."""
     ways_validated: int = 3
     """Ways home (best chained tallies first) measured at each validation; the best is kept."""
-    distill_stages: int = 3
+    distill_stages: int = 2
     """DAgger stages at most; a stage is kept only if validation improves, else distillation ends."""
     distill_rounds: int = 8
     """DAgger rounds per stage and macro-step."""
@@ -322,7 +322,7 @@ _PIPELINE_DISCOVERY = {
     "node_specific_goal_workers": True,
     "try_goal_at_new_nodes": True,
     "promising_retries": 3,
-    "search_decisions": 10,
+    "search_decisions": 5,
 }
 
 PROFILES: dict[str, dict[str, Any]] = {

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
+from tqdm import tqdm
 
 from flatland_tools.agents.buffers import obs_to_tensor
 from flatland_tools.agents.hrl import HRLConfig, HRLTrainer, Node, Worker, act_greedy, make_subtask_env
@@ -134,6 +135,8 @@ def distill_worker(
     optimizer = torch.optim.Adam(student.net.parameters(), lr=dcfg.learning_rate)
     history: dict[str, Any] = {"success": [], "loss": [], "env_steps": 0}
     start = time.perf_counter()
+    total = dcfg.rounds * (dcfg.steps_per_round // dcfg.num_envs) * dcfg.num_envs
+    bar = tqdm(total=total, desc=f"DAgger {macro.label}", unit="label", leave=False, mininterval=1)
     for round_index in range(dcfg.rounds):
         if _mastered(history["success"], dcfg, student_alone_from=1 if dcfg.beta > 0 else 0):
             break
@@ -150,10 +153,15 @@ def distill_worker(
                     finished.append(bool(info["is_success"]))
                     obs[i] = env.reset(seed=TRAINING.draw(rng))[0]
         history["env_steps"] += (dcfg.steps_per_round // dcfg.num_envs) * dcfg.num_envs
+        bar.update((dcfg.steps_per_round // dcfg.num_envs) * dcfg.num_envs)
         samples = dcfg.epochs * dcfg.steps_per_round
         losses = [_fit_epoch(student.net, data, optimizer, dcfg.minibatch_size, generator, samples)]
         history["success"].append(float(np.mean(finished)) if finished else float("nan"))
         history["loss"].append(float(np.mean(losses)))
+        bar.set_postfix_str(
+            f"round {round_index + 1} success {history['success'][-1]:.0%} loss {history['loss'][-1]:.4f}"
+        )
+    bar.close()
     for env in envs:
         env.close()
     if dcfg.final_epochs > 0:

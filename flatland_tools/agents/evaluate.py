@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
 from flatland_tools.agents.hrl import HRLConfig, Worker, act_greedy
 from flatland_tools.envs import ManagerEnv, WorkerPolicy
@@ -126,9 +127,11 @@ def evaluate_sequence(
     frame_hook_factory: Any = None,
     max_worker_steps: int | None = None,
     retries: int = 0,
+    progress: str | None = None,
 ) -> EvalResult:
     """Run `sequence` with `worker` (None: the scripted oracle) on `episodes` seeded layouts,
-    retrying a failed macro-step up to `retries` times while the abstract state is unchanged."""
+    retrying a failed macro-step up to `retries` times while the abstract state is unchanged;
+    `progress`: a progress bar of episodes with that title (None: quiet)."""
     if retries < 0:
         raise ValueError(f"retries must be >= 0, got {retries}")
     env = manager_env(config, worker, len(sequence) * (1 + retries), backend, camera, max_worker_steps)
@@ -138,6 +141,7 @@ def evaluate_sequence(
     succeeded = np.zeros(len(groups))
     steps: list[list[int]] = [[] for _ in groups]
     totals, per_episode, wins = [], [], 0
+    bar = tqdm(total=episodes, desc=progress, unit="episode", disable=progress is None, leave=False, mininterval=1)
     for ep in range(episodes):
         env.reset(seed=seed + ep)
         if frame_hook_factory is not None:
@@ -186,6 +190,9 @@ def evaluate_sequence(
         if success:
             totals.append(total)
         per_episode.append({"seed": seed + ep, "success": success, "steps": total, "macro_steps": record})
+        bar.update(1)
+        bar.set_postfix_str(f"success {wins / (ep + 1):.0%}")
+    bar.close()
     env.close()
     rates = np.where(reached > 0, succeeded / np.maximum(reached, 1), np.nan)
     return EvalResult(

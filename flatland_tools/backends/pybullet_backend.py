@@ -44,6 +44,7 @@ Engine choices, all internal to these modules:
 from __future__ import annotations
 
 import contextlib
+from typing import Any
 
 import numpy as np
 import pybullet as p
@@ -67,6 +68,18 @@ from flatland_tools.spec import layout
 from flatland_tools.spec.scene import SceneSpec
 
 __all__ = ["LINK", "NO_ROTATION", "TABLE", "TARGET", "TOOL", "WALL", "PybulletBackend", "PybulletOptions"]
+
+
+def gui_camera(spec: SceneSpec) -> dict[str, Any]:
+    """The GUI window's camera (``resetDebugVisualizerCamera`` arguments; metres, degrees): from
+    behind the arms' bases, 55 degrees down onto the middle of the table, the whole arena in view."""
+    arena = spec.arena
+    return {
+        "cameraDistance": 0.7 * max(arena.width, arena.height),
+        "cameraYaw": 0.0,
+        "cameraPitch": -55.0,
+        "cameraTargetPosition": [arena.width / 2, arena.height / 2, 0.0],
+    }
 
 
 class PybulletBackend(SceneMixin, ReadsMixin, MagnetsMixin, CameraMixin):
@@ -97,6 +110,8 @@ class PybulletBackend(SceneMixin, ReadsMixin, MagnetsMixin, CameraMixin):
         self._floors: dict[tuple[int, int], np.ndarray] = {}
         self._p = _Client(self.options.gui)
         self.set_state(initial_state(spec, None))
+        if self._p.gui:
+            self._aim_gui_camera()
 
     # -- state ----------------------------------------------------------------------------------
 
@@ -165,6 +180,17 @@ class PybulletBackend(SceneMixin, ReadsMixin, MagnetsMixin, CameraMixin):
     @property
     def time(self) -> float:
         return self._time
+
+    # -- the GUI window (PybulletOptions(gui=True)) ---------------------------------------------
+
+    def _aim_gui_camera(self) -> None:
+        """Hide the GUI's side panels and point its camera at the table (`gui_camera`)."""
+        self._p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0)
+        self._p.resetDebugVisualizerCamera(**gui_camera(self.spec))
+
+    def gui_open(self) -> bool:
+        """Whether the GUI window is open (False in DIRECT mode, or once the user closed it)."""
+        return self._p.gui and not self._closed and bool(p.isConnected(physicsClientId=self._p.id))
 
     def close(self) -> None:
         if not self._closed:

@@ -21,7 +21,9 @@ class PybulletOptions:
     """Error reduction per physics step of welds and joint limits, in (0, 1]: Bullet's default 0.2 lets a
     loaded weld yield ~5 mm / 25 mrad (e.g. a T pressed against the target by 50 N m motors)."""
     gui: bool = False
-    """Open Bullet's GUI window (only when a display exists; otherwise DIRECT with a warning)."""
+    """Open Bullet's GUI window (only when a display exists; otherwise DIRECT with a warning), its
+    camera on the table from behind the arms (`pybullet_backend.gui_camera`); ``flatland-play
+    --backend pybullet --render human`` sets it."""
     motor_force_scale: float = 1.0
     """Joint motor force = this x the spec's ``max_torque``."""
     weld_max_force: float = 5000.0

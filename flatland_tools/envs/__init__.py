@@ -8,19 +8,14 @@ Every id accepts ``backend=`` (``"pymunk"`` or ``"pybullet"``) and ``scene=`` (a
 ``.json``/``.toml`` scene file) keyword arguments.
 """
 
-from gymnasium.envs.registration import register, registry
-
 from flatland_tools.envs.manager_env import ManagerEnv, WorkerPolicy
 from flatland_tools.envs.observation import CAMERAS, INPUT_MODES, Observer
 from flatland_tools.envs.subtask_env import SubtaskEnv
 from flatland_tools.envs.tool_env import ToolEnv
 from flatland_tools.envs.wrappers import FrameStackImage
+from flatland_tools.registration import ENV_IDS, register_envs
 
-ENV_IDS = ("flatland_tools/ToolEnv-v0", "flatland_tools/SubtaskEnv-v0", "flatland_tools/ManagerEnv-v0")
-
-for _env_id, _cls in zip(ENV_IDS, ("ToolEnv", "SubtaskEnv", "ManagerEnv"), strict=True):
-    if _env_id not in registry:
-        register(id=_env_id, entry_point=f"flatland_tools.envs:{_cls}")
+register_envs()
 
 __all__ = [
     "CAMERAS",

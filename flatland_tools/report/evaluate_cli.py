@@ -207,11 +207,24 @@ def _evaluate_hierarchical(run: LoadedRun, args: argparse.Namespace) -> dict[str
     trainer = run.trainer
     sequence = trainer.sequence()
     worker = LearnedWorker(trainer.workers, trainer.config.frame_stack, trainer.worker_key)
-    result = evaluate_sequence(
-        trainer.config, sequence, worker, args.episodes, args.seed, args.backend, args.camera, retries=args.retries
-    )
+    common = (args.episodes, args.seed, args.backend, args.camera)
+    title = f"{run.name}"
+    result = evaluate_sequence(trainer.config, sequence, worker, *common, retries=args.retries, progress=title)
     print(f"{run.path}: {' | '.join(result.sequence)} -> overall {result.overall_success:.0%}")
-    return result.to_dict()
+    greedy = trainer.greedy_sequence()
+    if greedy == sequence:
+        greedy_success = result.overall_success
+    else:  # the DDQN's own greedy sequence, beside the plan's
+        title = f"{run.name}, DDQN greedy"
+        greedy_success = evaluate_sequence(
+            trainer.config, greedy, worker, *common, retries=args.retries, progress=title
+        ).overall_success
+        print(f"{run.path}: the DDQN's greedy sequence -> overall {greedy_success:.0%}")
+    return {
+        **result.to_dict(),
+        "greedy_overall_success": greedy_success,
+        "greedy_sequence": [m.label for m in greedy],
+    }
 
 
 def _evaluate_flat_run(run: LoadedRun, args: argparse.Namespace) -> dict[str, Any]:
@@ -254,10 +267,10 @@ def _baseline_rows(config: Any, args: argparse.Namespace) -> dict[str, dict[str,
     common = (args.episodes, args.seed, args.backend, args.camera)
     return {
         "scripted oracle": evaluate_sequence(
-            config, plan, None, *common, max_worker_steps=300, retries=args.retries
+            config, plan, None, *common, max_worker_steps=300, retries=args.retries, progress="scripted oracle"
         ).to_dict(),
         "random policy": evaluate_sequence(
-            config, plan, RandomWorker(args.seed), *common, retries=args.retries
+            config, plan, RandomWorker(args.seed), *common, retries=args.retries, progress="random policy"
         ).to_dict(),
     }
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import tempfile
 from collections.abc import Sequence
@@ -11,12 +12,21 @@ import imageio.v3 as iio
 import numpy as np
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def _atomic_write(path: Path, write) -> Path:
+    """`write(tmp)` to a temporary sibling, then rename it to `path`, with the user's umask applied
+    to the file's mode (as ``open`` would; ``mkstemp`` alone makes it 0600)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
     os.close(fd)
     try:
         write(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -50,8 +60,26 @@ def write_png(image: np.ndarray, path: str | os.PathLike[str]) -> Path:
 
 
 def write_animation(frames: Sequence[np.ndarray], path: str | os.PathLike[str], fps: float = 10.0) -> Path:
-    """A GIF (or any format imageio infers from the suffix) of `frames`."""
+    """A GIF (or any format imageio infers from the suffix; ``.mp4``: `write_video`) of `frames`."""
     path = Path(path)
+    if path.suffix.lower() == ".mp4":
+        return write_video(frames, path, fps)
     stack = np.stack(list(frames))
     duration_ms = 1000.0 / fps
     return _atomic_write(path, lambda tmp: iio.imwrite(tmp, stack, extension=path.suffix, duration=duration_ms, loop=0))
+
+
+def write_video(frames: Sequence[np.ndarray], path: str | os.PathLike[str], fps: float = 20.0) -> Path:
+    """An H.264 MP4 of `frames` (H, W, 3) uint8 at `fps` frames per second, through imageio's FFMPEG
+    plugin (the ``imageio-ffmpeg`` package); odd sizes are padded by one white row/column (yuv420p
+    needs even ones). ``ModuleNotFoundError`` saying what to install if the plugin is missing."""
+    if importlib.util.find_spec("imageio_ffmpeg") is None:  # the plugin's ffmpeg binary
+        raise ModuleNotFoundError('MP4 video needs imageio-ffmpeg: pip install "imageio-ffmpeg>=0.5,<1"')
+    stack = np.stack(list(frames))
+    _, h, w, _ = stack.shape
+    if h % 2 or w % 2:
+        stack = np.pad(stack, ((0, 0), (0, h % 2), (0, w % 2), (0, 0)), constant_values=255)
+    return _atomic_write(
+        Path(path),
+        lambda tmp: iio.imwrite(tmp, stack, plugin="FFMPEG", fps=fps, codec="libx264", macro_block_size=2),
+    )

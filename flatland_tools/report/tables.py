@@ -105,6 +105,11 @@ def table1(rows: dict[str, Row], inputs: str | Sequence[str] | None) -> str:
         body.append([str(i + 1), *(_success_cell(r, "subtask_success", i) for r in rows.values()), *paper])
     paper = [f"{PAPER_TABLE1['overall'][m]}%" for m in modes]
     body.append(["**overall**", *(_success_cell(r, "overall_success") for r in rows.values()), *paper])
+    if any("greedy_overall_success" in r for r in rows.values()):
+        cells = [
+            _success_cell(r, "greedy_overall_success") if "greedy_overall_success" in r else "—" for r in rows.values()
+        ]
+        body.append(["overall, the DDQN's greedy sequence", *cells, *(["—"] * len(modes))])
     return _markdown(["sub-task", *rows, *(f"paper ({m})" for m in modes)], body)
 
 
@@ -176,6 +181,10 @@ def aggregate(names: Sequence[str], rows: Sequence[Row]) -> Row:
     out["overall_success"], out["overall_success_std"], out["overall_success_n"] = _stats(
         [r["overall_success"] for r in rows]
     )
+    if all("greedy_overall_success" in r for r in rows):
+        out["greedy_overall_success"], out["greedy_overall_success_std"], out["greedy_overall_success_n"] = _stats(
+            [r["greedy_overall_success"] for r in rows]
+        )
     # per-run mean steps; their "std" is the spread across runs
     out["subtask_steps_mean"], out["subtask_steps_std"], out["subtask_steps_n"] = _aggregate_list(
         rows, "subtask_steps_mean"
