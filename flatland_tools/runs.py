@@ -21,6 +21,7 @@ import json
 import math
 import os
 import socket
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -110,13 +111,23 @@ def write_json(path: Path, data: Any) -> None:
     atomic_write_bytes(path, (text + "\n").encode())
 
 
+MAX_JSON_BYTES = 50_000_000
+"""The largest JSON file of a run directory read (the biggest, eval.json of 100 episodes, is ~1 MB)."""
+
+
 def read_json(path: Path) -> Any:
+    """The JSON content of `path`; `RunDirError` naming it if it is missing, too large, not UTF-8,
+    or not valid JSON."""
     if not path.is_file():
         raise RunDirError(f"{path} is missing")
+    if path.stat().st_size > MAX_JSON_BYTES:
+        raise RunDirError(f"{path} is larger than {MAX_JSON_BYTES} bytes: not a file flatland_tools wrote")
     try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise RunDirError(f"{path} is not valid JSON: {exc}") from exc
+        return json.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise RunDirError(f"{path} is not UTF-8 text") from exc
+    except (ValueError, RecursionError) as exc:  # JSONDecodeError, and too-long integers
+        raise RunDirError(f"{path} is not valid JSON: {str(exc)[:200]}") from exc
 
 
 def save_checkpoint(run_dir: Path, state: dict[str, Any], name: str = CHECKPOINT) -> Path:
@@ -184,7 +195,7 @@ class MetricsLog:
     def truncate_after(self, iteration: int) -> None:
         """Drop rows past `iteration` (after a resume from an older checkpoint)."""
         self._fh.close()
-        rows = read_metrics(self.path.parent)
+        rows = read_metrics(self.path.parent, drop_damaged=True)
         kept = [r for r in rows if int(r["iteration"]) <= iteration]
         out = io.StringIO()
         writer = csv.DictWriter(out, fieldnames=METRIC_FIELDS, extrasaction="ignore")
@@ -205,12 +216,26 @@ def tag_name(label: str) -> str:
     return label.replace(" -> ", "_to_").replace(" @ ", "@").replace(" ", "_")
 
 
-def read_metrics(run_dir: Path) -> list[dict[str, str]]:
+def read_metrics(run_dir: Path, drop_damaged: bool = False) -> list[dict[str, str]]:
+    """The rows of ``metrics.csv``; a damaged file (not UTF-8 text, a row without a whole-number
+    ``iteration``) raises `RunDirError`, or with `drop_damaged` loses those rows (with a warning)."""
     path = run_dir / METRICS
     if not path.is_file():
         raise RunDirError(f"{path} is missing")
-    with path.open(newline="") as fh:
-        return list(csv.DictReader(fh))
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            rows = list(csv.DictReader(fh))
+    except (UnicodeDecodeError, csv.Error) as exc:
+        if not drop_damaged:
+            raise RunDirError(f"{path} is damaged: {str(exc)[:200]}") from exc
+        print(f"warning: {path} is damaged ({str(exc)[:100]}); starting it anew", file=sys.stderr)
+        return []
+    good = [r for r in rows if str(r.get("iteration", "")).isdigit()]
+    if len(good) < len(rows):
+        if not drop_damaged:
+            raise RunDirError(f"{path} is damaged: {len(rows) - len(good)} row(s) without a whole-number iteration")
+        print(f"warning: {path}: dropped {len(rows) - len(good)} damaged row(s)", file=sys.stderr)
+    return good
 
 
 # -- one writer per run directory ------------------------------------------------------------------

@@ -217,3 +217,62 @@ def test_bad_flags_fail_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixtur
         train_main(["--budget", "-3", *out])
     assert "must be between 1 and 1e12 env steps" in capsys.readouterr().err
     assert not (tmp_path / "run").exists()
+
+
+# -- damaged run directories: resume and eval fail in one line (or repair a log, with a warning) ------
+
+DAMAGED: dict[str, tuple[str, bytes, str | None]] = {
+    # name: (file, new content, expected error text; None: the resume goes on, with a warning)
+    "config_binary": (runs.CONFIG, b"\x00\xff\x01", "is not UTF-8"),
+    "config_truncated": (runs.CONFIG, b'{"seed": ', "is not valid JSON"),
+    "config_array": (runs.CONFIG, b"[1, 2]", "does not hold a JSON object"),
+    "config_unknown_field": (runs.CONFIG, b'{"sede": 3}', "unknown config field(s) ['sede']"),
+    "config_bad_value": (runs.CONFIG, b'{"pool_size": -4}', "'pool_size' must be at least 1"),
+    "config_nan": (runs.CONFIG, b'{"goal_reward": NaN}', "'goal_reward' must be a non-negative finite number"),
+    "config_huge_int": (runs.CONFIG, b'{"seed": ' + b"7" * 5000 + b"}", "is not valid JSON"),
+    "stage_garbage": ("stage.json", b"garbage", "is not valid JSON"),
+    "stage_unknown": ("stage.json", b'{"stage": "polishing"}', "does not name a stage"),
+    "stage_bad_types": ("stage.json", b'{"stage": "polish", "phase": 3}', "must be objects"),
+    "stage_deep": ("stage.json", b"[" * 50_000 + b"]" * 50_000, "is not valid JSON"),
+    "checkpoint_garbage": (runs.CHECKPOINT, b"not a checkpoint", "corrupt"),
+    "checkpoint_empty": (runs.CHECKPOINT, b"", "corrupt"),
+    "metrics_binary": (runs.METRICS, b"\xff\xfe\x00garbage", None),
+    "metrics_bad_rows": (runs.METRICS, b"iteration,env_steps\nabc,1\n1,2\n", None),
+    "lock_garbage": (runs.LOCK, b"\x00not json", None),  # an unreadable lock is a stale one
+}
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("damage")
+    (root / "two.json").write_text(json.dumps({"iterations": 2}))
+    train_main(
+        ["--profile", "smoke", "--inputs", "state", "--config", str(root / "two.json"), "--out", str(root / "run")]
+    )
+    return root / "run"
+
+
+@pytest.mark.parametrize("case", sorted(DAMAGED))
+def test_a_damaged_run_directory_is_refused_in_one_line_or_repaired(
+    case: str, finished_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    import shutil
+
+    run = Path(shutil.copytree(finished_run, tmp_path / "run"))
+    name, content, expected = DAMAGED[case]
+    if case in ("config_unknown_field", "config_bad_value", "config_nan"):  # one bad field in a real config
+        content = json.dumps({**json.loads((finished_run / runs.CONFIG).read_text()), **json.loads(content)}).encode()
+    (run / name).write_bytes(content)
+    if expected is None:
+        train_main(["--resume", "--out", str(run)])
+        assert json.loads((run / "stage.json").read_text())["stage"] == "done"
+        return
+    before = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    err = _fails(["--resume", "--out", str(run)], capsys, expected)
+    assert len(err) < 600
+    assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before  # nothing written
+    if case in ("config_binary", "config_truncated", "config_array", "checkpoint_garbage", "checkpoint_empty"):
+        # (eval simulates what the checkpoint holds: a config.json that parses is only checked against it)
+        with pytest.raises(SystemExit) as exc:
+            eval_main([str(run), "--episodes", "1", "--no-baselines", "--out", str(tmp_path / "eval")])
+        assert exc.value.code == 2 and capsys.readouterr().err.startswith("error: ")

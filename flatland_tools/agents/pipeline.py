@@ -102,12 +102,15 @@ class StageLog:
 
     @classmethod
     def read(cls, out: Path) -> StageLog:
-        data = runs.read_json(out / STAGE_FILE)
+        """The record in `out`; `runs.RunDirError` naming the file if it is missing or damaged."""
+        path = out / STAGE_FILE
+        data = runs.read_json(path)
         if not isinstance(data, dict) or data.get("stage") not in STAGES:
-            raise runs.RunDirError(f"{out / STAGE_FILE} does not name a stage (one of {list(STAGES)})")
-        return cls(
-            data["stage"], dict(data.get("finished", {})), dict(data.get("phase", {})), dict(data.get("wall_s", {}))
-        )
+            raise runs.RunDirError(f"{path} is damaged: it does not name a stage (one of {list(STAGES)})")
+        parts = [data.get(key, {}) for key in ("finished", "phase", "wall_s")]
+        if not all(isinstance(part, dict) for part in parts):
+            raise runs.RunDirError(f"{path} is damaged: 'finished', 'phase' and 'wall_s' must be objects")
+        return cls(data["stage"], *(dict(part) for part in parts))
 
     def write(self, out: Path) -> None:
         runs.write_json(out / STAGE_FILE, dataclasses.asdict(self))

@@ -151,6 +151,12 @@ def resume_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Any, Path]:
         fail(f"cannot resume: {out} holds no pipeline run (no stage.json); start one without --resume")
     take_lock(out, runs)
     config = run_config(out, runs)
+    from flatland_tools.agents.pipeline import StageLog
+
+    try:
+        StageLog.read(out)
+    except runs.RunDirError as exc:
+        fail(f"cannot resume: {exc}; start a new run")
     wrong = {k: v for k, v in explicit_settings(args).items() if getattr(config, k) != v}
     if wrong:
         was = ", ".join(f"{k}={getattr(config, k)}" for k in wrong)
