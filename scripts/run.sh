@@ -1,9 +1,16 @@
 #!/usr/bin/env bash
-# Set everything up, then run the main job: a short hierarchical training run on pymunk from pixels
-# (12 manager decisions of the quick profile, ~15 min on 2 cores),
-# evaluated, with its report in runs/quick/.
+# Set everything up, then the main job: the unattended pipeline with state workers on pymunk
+# (pre-registered seed 0), its success on 100 test layouts, and a GIF of the learned agent.
+#   bash scripts/run.sh [OUT]        (default runs/main; run it again to resume or re-show)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-export SDL_VIDEODRIVER=dummy
-.venv/bin/flatland-train --backend pymunk --profile quick --iterations 12 --out runs/quick "$@"
+export SDL_VIDEODRIVER=dummy PYGAME_HIDE_SUPPORT_PROMPT=1
+out=${1:-runs/main}
+if [ -f "$out/stage.json" ]; then
+  .venv/bin/flatland-train --resume --out "$out"
+else
+  .venv/bin/flatland-train --profile quick --inputs state --seed 0 --out "$out"
+fi
+.venv/bin/flatland-play --agent "$out" --render gif --episodes 3 --out "$out-play"
+echo "the learned agent: $out-play/episode_0.gif (three test layouts: $out-play/report.json)"

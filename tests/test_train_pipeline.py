@@ -170,3 +170,21 @@ def test_a_run_can_reuse_another_runs_teacher(tmp_path: Path, capsys: pytest.Cap
         train_main(["--profile", "smoke", "--config", str(other_seed), "--out", str(tmp_path / "x")])
     err = capsys.readouterr().err
     assert "other settings:" in err and "seed" in err and not (tmp_path / "x").exists()
+
+
+def test_tensorboard_has_cleanrl_scalars_per_worker_and_the_managers(tmp_path: Path) -> None:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out = tmp_path / "run"
+    train_main(_smoke(out, "--inputs", "state"))
+    events = EventAccumulator(str(out / "tensorboard"))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    for tag in ("td_loss", "epsilon", "q_chosen", "q_max", "novel_states", "reward", "env_steps"):
+        assert f"manager/{tag}" in tags
+    workers = {t.split("/")[0] for t in tags if "/losses/" in t}
+    assert workers
+    for worker in workers:
+        for tag in ("policy_loss", "value_loss", "entropy", "approx_kl", "clipfrac", "explained_variance"):
+            assert f"{worker}/losses/{tag}" in tags
+        assert f"{worker}/charts/SPS" in tags

@@ -17,10 +17,7 @@ from pathlib import Path
 from flatland_tools import runs
 
 SECTIONS: tuple[tuple[str, str], ...] = (
-    ("pymunk", "Trained and evaluated on pymunk (both input modes, flat PPO, oracle, random)"),
-    ("pybullet-zero-shot-schematic", "Zero-shot on PyBullet, schematic camera"),
-    ("pybullet-zero-shot-native", "Zero-shot on PyBullet, native camera"),
-    ("pybullet-finetuned", "Fine-tuned on PyBullet (flatland-train --init-from)"),
+    ("preregistered", "Pre-registered seeds on the test layouts: flatland-eval tables and figures"),
 )
 """(eval folder name, section heading), in document order."""
 
@@ -44,6 +41,8 @@ def section(name: str, title: str, folder: Path, doc_dir: Path) -> str:
         note = f"Not run (no `{where}/table1.md`): `bash scripts/results.sh` makes it once its run directories exist."
         return f"## {title}\n\n{note}\n"
     parts = [f"## {title}", f"`{where}/`"]
+    if (folder / "seeds.md").is_file():
+        parts.append("### Every seed (from each run's own records)\n\n" + (folder / "seeds.md").read_text().strip())
     command = folder / "command.txt"
     if command.is_file():
         parts.append("```\n" + command.read_text().strip() + "\n```")
