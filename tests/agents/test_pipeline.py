@@ -62,16 +62,28 @@ def _scripted_phase(monkeypatch: pytest.MonkeyPatch, trainer: HRLTrainer, scores
     return asked
 
 
-def test_a_phase_keeps_the_best_validated_state_and_undoes_the_rest(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    config = profile_config("smoke", inputs="state", pipeline={"polish_rounds": 6, "validate_every": 2})
+def _phase(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, stage: str, fields: dict, scores: list[float], polish_best=None
+) -> tuple[pipe.Pipeline, HRLTrainer, list[str], float]:
+    """A pipeline at `stage` (polish or practice) over a trainer with one worker, scripted by
+    `_scripted_phase`; returns (pipeline, trainer, validations asked, the worker's first weight)."""
+    config = profile_config("smoke", inputs="state", pipeline=fields)
     trainer = HRLTrainer(config)
     trainer.worker(trainer.macro_steps[0], trainer.root)
     start = _first_weight(trainer)
-    asked = _scripted_phase(monkeypatch, trainer, [0.2, 0.6, 0.4, 0.5])
+    asked = _scripted_phase(monkeypatch, trainer, scores)
     run = pipe.Pipeline(tmp_path, config, record=lambda m: None, log=lambda s: None)
-    run.stage_log.stage = "polish"
+    run.stage_log.stage = stage
+    if polish_best is not None:
+        run.stage_log.finished["polish"] = {"validation": polish_best}
+    return run, trainer, asked, start
+
+
+def test_a_phase_keeps_the_best_validated_state_and_undoes_the_rest(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    fields = {"polish_rounds": 6, "validate_every": 2}
+    run, trainer, asked, start = _phase(tmp_path, monkeypatch, "polish", fields, [0.2, 0.6, 0.4, 0.5])
     kept = run._polish(trainer)
     assert asked == ["validation"] * 4  # the start, then after each block of 2 rounds
     assert _first_weight(kept) == pytest.approx(start + 1.0)  # the state validated at 0.6
@@ -85,13 +97,8 @@ def test_a_phase_keeps_the_best_validated_state_and_undoes_the_rest(
 def test_a_phase_ends_early_at_the_target_and_practice_starts_from_polish_best(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    config = profile_config("smoke", inputs="state", pipeline={"practice_rounds": 8, "validate_every": 2})
-    trainer = HRLTrainer(config)
-    trainer.worker(trainer.macro_steps[0], trainer.root)
-    asked = _scripted_phase(monkeypatch, trainer, [0.5, 0.97])
-    run = pipe.Pipeline(tmp_path, config, record=lambda m: None, log=lambda s: None)
-    run.stage_log.stage = "practice"
-    run.stage_log.finished["polish"] = {"validation": 0.3}
+    fields = {"practice_rounds": 8, "validate_every": 2}
+    run, trainer, asked, _ = _phase(tmp_path, monkeypatch, "practice", fields, [0.5, 0.97], polish_best=0.3)
     run._practice(trainer)
     summary = pipe.StageLog.read(tmp_path).finished["practice"]
     assert len(asked) == 2  # no validation of the start: polish's best is where practice starts
@@ -99,15 +106,9 @@ def test_a_phase_ends_early_at_the_target_and_practice_starts_from_polish_best(
 
 
 def test_practice_that_validates_worse_is_undone(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    config = profile_config("smoke", inputs="state", pipeline={"practice_rounds": 4, "validate_every": 2})
-    trainer = HRLTrainer(config)
-    trainer.worker(trainer.macro_steps[0], trainer.root)
-    start = _first_weight(trainer)
-    _scripted_phase(monkeypatch, trainer, [0.7, 0.7])  # a tie is no improvement either
-    run = pipe.Pipeline(tmp_path, config, record=lambda m: None, log=lambda s: None)
-    run.stage_log.stage = "practice"
-    run.stage_log.finished["polish"] = {"validation": 0.8}
-    kept = run._practice(trainer)
+    fields = {"practice_rounds": 4, "validate_every": 2}
+    run, trainer, _, start = _phase(tmp_path, monkeypatch, "practice", fields, [0.7, 0.7], polish_best=0.8)
+    kept = run._practice(trainer)  # a tie is no improvement either
     assert _first_weight(kept) == pytest.approx(start)
     assert pipe.StageLog.read(tmp_path).finished["practice"]["kept_round"] == 0
 
