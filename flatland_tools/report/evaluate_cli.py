@@ -135,6 +135,11 @@ def _check_args(args: argparse.Namespace) -> None:
         _fail(f"--episodes must be at least 1, got {args.episodes}")
     if args.retries < 0:
         _fail(f"--retries must be 0 or more, got {args.retries}")
+    if not 0 <= args.seed < 2**63 - args.episodes:
+        _fail(f"--seed must be between 0 and 2**63 - episodes, got {args.seed}")
+    if args.seed not in TEST or args.seed + args.episodes - 1 not in TEST:
+        note = f"note: layouts {args.seed}.. are not (all) in the test range {TEST.start}..{TEST.stop - 1}"
+        print(note, file=sys.stderr)
     if not args.run_dirs and not args.baseline_run:
         _fail("give at least one RUN_DIR (or --baseline-run DIR)")
     out = args.out.resolve()
