@@ -188,3 +188,24 @@ def test_tensorboard_has_cleanrl_scalars_per_worker_and_the_managers(tmp_path: P
         for tag in ("policy_loss", "value_loss", "entropy", "approx_kl", "clipfrac", "explained_variance"):
             assert f"{worker}/losses/{tag}" in tags
         assert f"{worker}/charts/SPS" in tags
+
+
+def test_the_paper_method_trains_pixel_workers_in_the_hierarchy_and_follows_the_ddqn(tmp_path: Path) -> None:
+    tiny = _config(
+        tmp_path,
+        iterations=1,
+        worker_steps=128,
+        worker_max_steps=30,
+        ppo={"num_envs": 2, "num_steps": 64, "minibatch_size": 64, "update_epochs": 1},
+        pipeline={"test_episodes": 1, "validation_episodes": 1},
+    )
+    out = tmp_path / "paper"
+    train_main(["--profile", "paper_method", "--inputs", "vision", "--config", str(tiny), "--out", str(out)])
+    stages = pipe.StageLog.read(out)
+    assert "distill" not in stages.finished and stages.stage == "done"
+    agent = runs.load_checkpoint(out)
+    assert agent["config"]["inputs"] == "vision" and agent["config"]["plan"] == "greedy"
+    assert not agent["config"]["mask_macro_steps"] and agent["config"]["goal_approach_scale"] == 0.0
+    assert not (out / pipe.TEACHER).exists()
+    result = json.loads((out / "eval.json").read_text())
+    assert result["manager_greedy"]["sequence"] == result["sequence"]  # the plan is the DDQN's greedy sequence
