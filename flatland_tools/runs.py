@@ -271,6 +271,7 @@ class RunLock:
                         f"wait for it to finish, or if that process is gone, delete {self.path}"
                     ) from None
                 self.path.unlink(missing_ok=True)  # a dead owner's lock: take it over
+                _remove_stale_temporaries(self.path.parent)
                 continue
             with os.fdopen(fd, "w") as fh:
                 json.dump(me, fh)
@@ -295,6 +296,13 @@ class RunLock:
 
     def __exit__(self, *exc: object) -> None:
         self.release()
+
+
+def _remove_stale_temporaries(run_dir: Path) -> None:
+    """Delete the ``.<name>.<random>.tmp`` files a writer killed mid-write left (its files are whole)."""
+    for folder in (run_dir, run_dir / "checkpoints"):
+        for path in folder.glob(".*.tmp"):
+            path.unlink(missing_ok=True)
 
 
 def _alive(owner: dict[str, Any]) -> bool:
@@ -333,6 +341,14 @@ def store_scene(run_dir: Path, scene: str) -> str:
     text = dumps(resolve_scene(scene))
     atomic_write_bytes(run_dir / SCENE, text.encode())
     return hashlib.sha256(text.encode()).hexdigest()
+
+
+def name_recorded_scene(state: dict[str, Any], recorded: str) -> None:
+    """A checkpoint written after a resume names a run's own copy of its scene (an absolute path,
+    perhaps of another mount): name the scene `recorded` (``config.json``'s) in `state` instead."""
+    config = state.get("config")
+    if isinstance(config, dict) and isinstance(config.get("scene"), str) and Path(config["scene"]).name == SCENE:
+        config["scene"] = recorded
 
 
 def run_scene(run_dir: Path, scene: str, warn: Any = None) -> str:

@@ -18,7 +18,7 @@ import torch
 from flatland_tools import runs
 from flatland_tools.agents import pipeline as pipe
 from flatland_tools.agents.hrl import HRLTrainer
-from flatland_tools.cli import train_main
+from flatland_tools.cli import eval_main, train_main
 from flatland_tools.cli.train_args import train_parser
 from flatland_tools.spec.layout_ranges import TEST
 
@@ -147,6 +147,10 @@ def test_kill_9_then_resume_ends_where_an_uninterrupted_run_ends(tmp_path: Path)
         json.loads(path.read_text())  # nothing half-written
     train_main(["--resume", "--out", str(out)])
     _same_run(tmp_path / "whole", out)
+    eval_main(
+        [str(out), "--episodes", "1", "--no-baselines", "--out", str(tmp_path / "eval")]
+    )  # a resumed run evaluates
+    assert json.loads((tmp_path / "eval" / "tables.json").read_text())
 
 
 def test_a_run_can_reuse_another_runs_teacher(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
@@ -209,3 +213,20 @@ def test_the_paper_method_trains_pixel_workers_in_the_hierarchy_and_follows_the_
     assert not (out / pipe.TEACHER).exists()
     result = json.loads((out / "eval.json").read_text())
     assert result["manager_greedy"]["sequence"] == result["sequence"]  # the plan is the DDQN's greedy sequence
+
+
+def test_a_run_stopped_before_its_first_checkpoint_resumes_from_the_start(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def interrupted(self: HRLTrainer, *args: object, **kwargs: object) -> dict:
+        raise KeyboardInterrupt
+
+    real_step = HRLTrainer.step
+    monkeypatch.setattr(HRLTrainer, "step", interrupted)
+    out = tmp_path / "run"
+    with pytest.raises(SystemExit):
+        train_main(_smoke(out, "--inputs", "state"))
+    assert not (out / runs.CHECKPOINT).exists() and pipe.StageLog.read(out).stage == "discover"
+    monkeypatch.setattr(HRLTrainer, "step", real_step)
+    train_main(["--resume", "--out", str(out)])
+    assert pipe.StageLog.read(out).stage == "done"

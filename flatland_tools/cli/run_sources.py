@@ -51,6 +51,10 @@ def start_run_dir(out: Path, config: Any, runs: Any, **origin: Any) -> None:
     _refuse_existing(out, runs)  # a trainer that started on the same --out a moment ago
     digest = runs.store_scene(out, config.scene)
     runs.write_json(out / runs.CONFIG, {**config.to_dict(), **origin, "scene_sha256": digest})
+    if not origin.get("baseline"):
+        from flatland_tools.agents.pipeline import StageLog
+
+        StageLog().write(out)  # resumable from here on, even if killed during its first decision
 
 
 def _refuse_existing(out: Path, runs: Any) -> None:
@@ -116,7 +120,9 @@ def adopt_teacher(out: Path, config: Any, teacher: tuple[Path, Any, str], runs: 
         wall_s={s: stages.wall_s.get(s, 0.0) for s in TEACHER_STAGES},
     )
     log.write(out)
-    return load_trainer(runs.load_checkpoint(out), f"checkpoint {out / runs.CHECKPOINT}")
+    state = runs.load_checkpoint(out)
+    runs.name_recorded_scene(state, config.scene)
+    return load_trainer(state, f"checkpoint {out / runs.CHECKPOINT}")
 
 
 def _build(make: Any, *args: Any) -> Any:
@@ -143,7 +149,7 @@ def run_config(out: Path, runs: Any) -> Any:
 def resume_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Any, Path]:
     """(run config, trainer at the stage in progress, run directory) of the run in --out; exit 2 if
     an explicit --backend, --inputs, --scene or --seed differs from the run's."""
-    from flatland_tools.agents.checkpoint import load_trainer, merge_config
+    from flatland_tools.agents.checkpoint import merge_config
     from flatland_tools.agents.flat import RUN_ONLY_KEYS
 
     out: Path = args.out or default_out(args)
@@ -169,10 +175,7 @@ def resume_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Any, Path]:
         history = [*recorded.get("resumed_with", []), {"config": str(args.config), "fields": overrides}]
         origin = {k: v for k, v in recorded.items() if k in RUN_ONLY_KEYS and k != "resumed_with"}
         runs.write_json(out / runs.CONFIG, {**config.to_dict(), **origin, "resumed_with": history})
-    try:
-        trainer = load_trainer(runs.load_checkpoint(out), f"checkpoint {out / runs.CHECKPOINT}")
-    except (runs.RunDirError, ValueError, KeyError, TypeError) as exc:
-        fail(f"cannot resume: {exc}")
+    trainer = _resumed_trainer(out, config, runs)
     if overrides:
         from flatland_tools.agents.checkpoint import trainer_state_dict
 
@@ -181,6 +184,22 @@ def resume_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Any, Path]:
     scene = runs.run_scene(out, config.scene, warn=lambda m: print(m, file=sys.stderr))
     config.scene = trainer.config.scene = scene
     return config, trainer, out
+
+
+def _resumed_trainer(out: Path, config: Any, runs: Any) -> Any:
+    """The trainer at `out`'s last checkpoint, or a new one if the run stopped before its first."""
+    from flatland_tools.agents.checkpoint import load_trainer
+    from flatland_tools.agents.hrl import HRLTrainer
+    from flatland_tools.agents.pipeline import StageLog, hierarchy_config
+
+    if not (out / runs.CHECKPOINT).is_file() and StageLog.read(out).stage == "discover":
+        return _build(HRLTrainer, hierarchy_config(config))  # killed during its first decision
+    try:
+        state = runs.load_checkpoint(out)
+        runs.name_recorded_scene(state, config.scene)
+        return load_trainer(state, f"checkpoint {out / runs.CHECKPOINT}")
+    except (runs.RunDirError, ValueError, KeyError, TypeError) as exc:
+        fail(f"cannot resume: {exc}")
 
 
 def _merged(args: argparse.Namespace, config: Any, overrides: dict[str, Any], merge: Any) -> Any:
@@ -218,6 +237,7 @@ def init_from_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Any, Path]:
     if state.get("format") != HRL_FORMAT or not isinstance(state.get("config"), dict):
         fail(f"--init-from {source} holds a {state.get('format')!r} checkpoint, not a hierarchical ({HRL_FORMAT}) one")
     base = run_config(source, runs).to_dict() if (source / runs.CONFIG).is_file() else state["config"]
+    runs.name_recorded_scene(state, base["scene"])
     profile = PROFILES[args.profile] if args.profile is not None else {}
     try:
         config = merge_config(base, profile, config_overrides(args), flag_overrides(args, explicit_settings(args)))

@@ -192,6 +192,7 @@ def _load_hierarchical(run_dir: Path, state: dict[str, Any]) -> Any:
         listed = runs.read_json(path)
         if not isinstance(listed, dict):
             raise runs.RunDirError(f"{path} is not a JSON object of HRLConfig fields")
+        runs.name_recorded_scene(state, listed.get("scene"))
         if shape_mismatch(state["config"], listed):
             trained = trained_with(state["config"])
             raise ValueError(f"{source} was trained with {trained} but {path} says {trained_with(listed)}")
