@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -20,7 +21,7 @@ from flatland_tools import runs
 from flatland_tools.agents.config import profile_config
 from flatland_tools.cli import sweep_main
 from flatland_tools.cli.sweep import sweep_parser
-from flatland_tools.sweep.plan import parse_seeds, plan_sweep
+from flatland_tools.sweep.plan import parse_seeds, plan_sweep, write_plan
 from flatland_tools.sweep.progress import last_metrics_row, read_progress
 
 SWEEP = [sys.executable, "-c", "from flatland_tools.cli import sweep_main; sweep_main()"]
@@ -107,7 +108,7 @@ def _descendants(pid: int) -> set[int]:
 
 def _check_not_corrupt(run_dir: Path) -> None:
     """Every JSON strict and complete, every checkpoint loadable, metrics.csv one complete row per
-    decision, no temporary file left."""
+    decision; a temporary file only beside the intact file it was to replace."""
 
     def not_strict(constant: str) -> None:
         raise ValueError(f"{constant} is not strict JSON")
@@ -120,7 +121,10 @@ def _check_not_corrupt(run_dir: Path) -> None:
         rows = list(csv.DictReader(fh))
     assert [int(r["iteration"]) for r in rows] == list(range(1, len(rows) + 1))
     assert all(None not in r and all(v is not None for v in r.values()) for r in rows)
-    assert not [p for p in run_dir.rglob("*.tmp")], "a temporary file was left"
+    for tmp in run_dir.rglob("*.tmp"):  # only a killed writer's half-written sibling of an intact file
+        match = re.fullmatch(r"\.(.+)\.[^.]+\.tmp", tmp.name)
+        assert match and (tmp.parent / match.group(1)).is_file(), tmp
+        print(f"left by the killed process (the file it replaces is intact): {tmp.relative_to(run_dir)}")
 
 
 # -- bad input ------------------------------------------------------------------------------------
@@ -138,6 +142,7 @@ def _check_not_corrupt(run_dir: Path) -> None:
         (["--seeds", "0", "--grid", "seed=1,2"], "--seeds"),
         (["--seeds", "0", "--grid", "inputs=vision,state", "--inputs", "state"], "--inputs"),
         (["--seeds", "0", "--cpus-per-trial", "0"], "--cpus-per-trial"),
+        (["--seeds", "0", "--address", "127.0.0.1:1"], "no Ray cluster answers"),
     ],
 )
 def test_bad_input_exits_2_with_one_error_line_and_creates_nothing(
@@ -171,6 +176,17 @@ def test_a_config_file_that_does_not_parse_or_an_out_in_a_run_dir_exit_2(
         assert exc.value.code == 2 and err.startswith("error: ") and expected in err, err
     assert sorted(p.name for p in tmp_path.iterdir()) == before
     assert sorted(p.name for p in run_dir.iterdir()) == ["stage.json"]
+
+
+def test_a_sweep_folder_of_another_sweep_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "sweep"
+    write_plan(plan_sweep(sweep_parser().parse_args(["--seeds", "0-1", "--profile", "smoke", "--out", str(out)])))
+    before = sorted(str(p) for p in out.rglob("*"))
+    with pytest.raises(SystemExit) as exc:
+        sweep_main(["--seeds", "0-2", "--profile", "smoke", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and "holds another sweep" in err and "s2" in err, err
+    assert sorted(str(p) for p in out.rglob("*")) == before
 
 
 def test_seed_ranges_and_lists() -> None:
@@ -225,9 +241,12 @@ def test_a_smoke_sweep_runs_two_trials_and_writes_one_table(tmp_path: Path) -> N
     assert "| sub-task | s0 | s1 | default (2 seeds) |" in markdown
     assert "**wall-clock (min)**" in markdown and "**env steps**" in markdown
     assert markdown in log  # printed too
+    assert re.search(r"s0\s+running\s+stage discover\s+decisions\s+\d+\s+env steps", log)  # the live view
+    assert re.search(r"s1\s+done\s+stage done", log)
     assert (out / "eval" / "tables.json").is_file()  # flatland-eval's own output
 
 
+@pytest.mark.slow
 def test_a_trial_killed_with_sigkill_is_resumed_from_its_checkpoint(tmp_path: Path) -> None:
     out = tmp_path / "sweep"
     fields = _config(tmp_path, iterations=8, pipeline={"stop_at_way_home": False})
@@ -256,6 +275,7 @@ def test_a_trial_killed_with_sigkill_is_resumed_from_its_checkpoint(tmp_path: Pa
     print("the sweep's output:", log)
 
 
+@pytest.mark.slow
 def test_a_trial_that_keeps_failing_is_reported_failed_and_the_others_finish(tmp_path: Path) -> None:
     out = tmp_path / "sweep"
     # a valid config field whose value flatland-train refuses when the run starts (exit 2)
@@ -270,22 +290,23 @@ def test_a_trial_that_keeps_failing_is_reported_failed_and_the_others_finish(tmp
     assert failed["attempts"] == 2  # the first launch and one retry (--max-failures 1)
     setting = table["settings"]["teacher_from=_no_such_run"]
     assert setting["overall_success"] == 0.0 and setting["failed"] == 1 and setting["runs"] == 1
-    assert f"failed: {failed['error']}" in (out / "table.md").read_text()
+    assert f"failed: {failed['error']}"[:150] in (out / "table.md").read_text()
 
 
 def test_a_failed_trial_enters_its_settings_mean_as_zero_success() -> None:
     from flatland_tools.report.tables import aggregate
-    from flatland_tools.sweep.table import _failed_row
+    from flatland_tools.sweep.table import failed_row
 
     done = {"sequence": ["a"], "episodes": 4, "overall_success": 0.5, "greedy_overall_success": 0.25}
     done |= {"subtask_success": [1.0], "subtask_steps_mean": [10.0], "overall_steps_mean": 40.0}
-    row = aggregate(["s0", "s1"], [done, _failed_row([done], 4)])
+    row = aggregate(["s0", "s1"], [done, failed_row([done], 4)])
     assert row["overall_success"] == 0.25 and row["overall_success_n"] == 2
     assert row["greedy_overall_success"] == 0.125
     assert row["subtask_success"] == [1.0] and row["subtask_success_n"] == [1]  # missing, not zero
     assert row["overall_steps_mean"] == 40.0 and row["overall_steps_n"] == 1
 
 
+@pytest.mark.slow
 def test_an_interrupted_sweep_resumes_without_rerunning_finished_trials(tmp_path: Path) -> None:
     out = tmp_path / "sweep"
     fields = _config(tmp_path, pipeline={"stop_at_way_home": False})
@@ -301,6 +322,9 @@ def test_an_interrupted_sweep_resumes_without_rerunning_finished_trials(tmp_path
     assert code == 0, log[-4000:]
     ran_again = {n: len(_launches(out, n)) for n in ("iterations=2-s0", "iterations=20-s0")}
     assert ran_again == {"iterations=2-s0": 1, "iterations=20-s0": 2}
+    # a finished trial that Tune had recorded as finished is not even started again; one finished
+    # just before the interrupt may be started, finds its run done and launches nothing ("skipped")
+    assert all(r["kind"] == "skipped" for r in _attempts(out, "iterations=2-s0")[1:])
     resumed = _launches(out, "iterations=20-s0")[1]
     assert resumed["kind"] == "resume" and resumed["from_decisions"] >= 2
     assert read_progress(long).done and read_progress(long).decisions == 20
@@ -328,6 +352,7 @@ def _gone_within(pids: set[int], timeout: float) -> dict[int, str]:
     return {p: _cmdline(p)[:100] for p in pids if _alive(p)}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL], ids=lambda s: s.name)
 def test_no_trial_process_outlives_the_driver(tmp_path: Path, signum: signal.Signals) -> None:
     out = tmp_path / "sweep"

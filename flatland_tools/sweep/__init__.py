@@ -1,9 +1,10 @@
 """``flatland-sweep``: many ``flatland-train`` runs (seeds x settings) as Ray Tune trials.
 
-Modules: `plan` (seeds, grid, trials, the sweep directory; no Ray), `progress` (what a run
-directory says about its run), `trial` (the Tune trainable: one ``flatland-train`` process per
-trial), `live` (a line per trial while the sweep runs), `driver` (Ray, the Tuner, restore),
-`table` (``flatland-eval`` over every trial and the sweep's table).
+Modules: `plan` (seeds, grid, trials, the sweep directory), `progress` (what a run directory
+says about its run), `attempts` (each trial's launches and errors), `table` (``flatland-eval``
+over every trial and the sweep's table) import no Ray; `trial` (the Tune trainable: one
+``flatland-train`` process per trial), `live` (a line per trial while the sweep runs) and `driver`
+(Ray, the Tuner, restore) do.
 
 Layout of ``SWEEP_DIR``::
 

@@ -7,14 +7,16 @@ changes, and every `LiveView.every_s` seconds for the running ones.
 
 from __future__ import annotations
 
-import json
 import logging
+import shutil
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
 from ray.tune import Callback
+
+from flatland_tools.sweep.attempts import Attempts
 
 
 class QuietTrialFailures(logging.Filter):
@@ -98,11 +100,7 @@ class LiveView(Callback):
 
     def _say(self, prefix: str, trial: Any) -> None:
         """Print `prefix` and the trial's last error (one line, above the bars on a terminal)."""
-        try:
-            records = json.loads((Path(self.sweep_dir) / "attempts" / f"{self._name(trial)}.json").read_text())
-            error = next((r["error"] for r in reversed(records) if r.get("error")), None)
-        except (OSError, ValueError, KeyError, TypeError):
-            error = None
+        error = Attempts(Path(self.sweep_dir) / "attempts" / f"{self._name(trial)}.json").last_error()
         text = prefix + (error or str(getattr(trial, "error_message", None) or "see ray/tune/<trial>/error.txt"))
         if self._bars is not None:
             from tqdm import tqdm
@@ -128,8 +126,9 @@ class LiveView(Callback):
         if self._bars is None:
             from tqdm import tqdm
 
+            width = shutil.get_terminal_size((120, 24)).columns  # a terminal that says 0 columns gets 80
             self._bars = {
-                n: tqdm(total=0, position=i, bar_format="{desc}", desc=self.line(n), file=sys.stderr, leave=True)
+                n: tqdm(position=i, bar_format="{desc}", desc=self.line(n), file=sys.stderr, ncols=width)
                 for i, n in enumerate(self.names)
             }
         self._bars[name].set_description_str(self.line(name))

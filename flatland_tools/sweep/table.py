@@ -26,9 +26,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from flatland_tools.sweep.attempts import Attempts, failure_text
 from flatland_tools.sweep.plan import SweepPlan, TrialSpec
 from flatland_tools.sweep.progress import read_progress, read_summary
-from flatland_tools.sweep.trial import failure_text
 
 EVAL_CODE = "from flatland_tools.cli import eval_main; import sys; eval_main(sys.argv[1:])"
 FAILED_MEAN_NOTE = (
@@ -108,7 +108,7 @@ def _rows(out: Path, trials: list[TrialSpec]) -> dict[str, dict[str, Any]]:
     return rows
 
 
-def _failed_row(finished_rows: list[dict[str, Any]], episodes: int) -> dict[str, Any]:
+def failed_row(finished_rows: list[dict[str, Any]], episodes: int) -> dict[str, Any]:
     """A failed trial's row for its setting's mean: 0 overall success (every overall success figure
     that the evaluated rows have), nothing else."""
     row: dict[str, Any] = {
@@ -130,7 +130,7 @@ def _failed_row(finished_rows: list[dict[str, Any]], episodes: int) -> dict[str,
 
 def _shown_failed_row(episodes: int) -> dict[str, Any]:
     """A failed trial's own column: no figure at all."""
-    return {**_failed_row([], episodes), "overall_success": None}
+    return {**failed_row([], episodes), "overall_success": None}
 
 
 def _stats(values: list[float]) -> tuple[float | None, float | None, int]:
@@ -171,8 +171,8 @@ def build_table(plan: SweepPlan, tune_errors: dict[str, str], episodes: int) -> 
     for setting in plan.settings:
         members = [t for t in plan.trials if t.setting == setting.label]
         names = [t.name for t in members]
-        column = f"{setting.label} ({len(members)} seeds)"
-        row = aggregate(names, [rows.get(n) or _failed_row(evaluated, episodes) for n in names])
+        column = f"{setting.label} ({_seeds(len(members))})"
+        row = aggregate(names, [rows.get(n) or failed_row(evaluated, episodes) for n in names])
         for key in ("wall_s", "env_steps"):
             mean, std, n = _stats([info[n][key] for n in names if info[n][key] is not None])
             row[key], row[f"{key}_std"], row[f"{key}_n"] = mean, std, n
@@ -201,7 +201,7 @@ def _markdown(
     by_column = {s["column"]: s for s in settings.values()}
     extra = {
         "setting": lambda n: info[n]["setting"] if n in info else "",
-        "seed": lambda n: str(info[n]["seed"]) if n in info else f"{by_column[n]['runs']} seeds",
+        "seed": lambda n: str(info[n]["seed"]) if n in info else _seeds(by_column[n]["runs"]),
         "status": lambda n: _status(info[n]) if n in info else f"{by_column[n]['failed']} failed",
         "wall-clock (min)": lambda n: _minutes(info, by_column, n),
         "env steps": lambda n: _steps(info, by_column, n),
@@ -217,10 +217,18 @@ def _markdown(
     )
 
 
+STATUS_CHARS = 200
+"""A status cell's length at most (table.json keeps the whole error)."""
+
+
 def _status(info: dict[str, Any]) -> str:
     if info["status"] == "failed":
-        return f"failed: {info['error']}"
-    return "done" if info["evaluated_by"] == "flatland-eval" else f"done; evaluated by {info['evaluated_by']}"
+        text = f"failed: {info['error']}"
+    elif info["evaluated_by"] == "flatland-eval":
+        text = "done"
+    else:
+        text = f"done; evaluated by {info['evaluated_by']}"
+    return text if len(text) <= STATUS_CHARS else text[: STATUS_CHARS - 1] + "…"
 
 
 def _minutes(info: dict[str, Any], by_column: dict[str, Any], name: str) -> str:
@@ -243,6 +251,10 @@ def _steps(info: dict[str, Any], by_column: dict[str, Any], name: str) -> str:
     return f"{row['env_steps']:,.0f} ± {row['env_steps_std']:,.0f}" + _of(row["env_steps_n"], row["runs"])
 
 
+def _seeds(n: int) -> str:
+    return f"{n} seed" if n == 1 else f"{n} seeds"
+
+
 def _of(n: int, total: int) -> str:
     return "" if n >= total else f" ({n}/{total} runs)"
 
@@ -252,22 +264,10 @@ def _cell(text: str) -> str:
 
 
 def _launches(plan: SweepPlan, trial: TrialSpec) -> int:
-    try:
-        records = json.loads((plan.sweep_dir / "attempts" / f"{trial.name}.json").read_text())
-    except (OSError, ValueError):
-        return 0
-    return sum(1 for r in records if isinstance(r, dict) and r.get("kind") != "skipped")
+    return Attempts(plan.sweep_dir / "attempts" / f"{trial.name}.json").count
 
 
 def _error(plan: SweepPlan, trial: TrialSpec, tune_errors: dict[str, str]) -> str:
     """Why `trial` did not finish: its last attempt's error, else Tune's, else that it never ran."""
-    try:
-        records = json.loads((plan.sweep_dir / "attempts" / f"{trial.name}.json").read_text())
-        errors = [r["error"] for r in records if isinstance(r, dict) and r.get("error")]
-    except (OSError, ValueError, KeyError):
-        errors = []
-    if errors:
-        return errors[-1]
-    if trial.name in tune_errors:
-        return tune_errors[trial.name]
-    return "the trial did not run to the end"
+    error = Attempts(plan.sweep_dir / "attempts" / f"{trial.name}.json").last_error()
+    return error or tune_errors.get(trial.name) or "the trial did not run to the end"
