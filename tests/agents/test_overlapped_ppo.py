@@ -2,6 +2,13 @@
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -101,3 +108,39 @@ class DiscreteEnv(PointEnv):
     def __init__(self) -> None:
         super().__init__()
         self.action_space = gym.spaces.Discrete(3)
+
+
+OWNER = """
+import sys, time
+from flatland_tools.agents.networks import MLPActorCritic
+from flatland_tools.agents.overlapped_ppo import OverlappedPPO
+from flatland_tools.agents.ppo import PPOConfig
+from tests.agents.test_ppo import PointEnv
+
+ppo = OverlappedPPO(PointEnv, MLPActorCritic(2, 2), PPOConfig(num_envs=2, num_steps=16, minibatch_size=16))
+print(ppo._process.pid, flush=True)
+time.sleep(600)
+"""
+
+
+def test_the_collector_ends_when_its_owner_is_killed() -> None:
+    root = Path(__file__).resolve().parents[2]
+    owner = subprocess.Popen([sys.executable, "-c", OWNER], cwd=root, stdout=subprocess.PIPE, text=True)
+    try:
+        collector = int(owner.stdout.readline())
+        os.kill(owner.pid, signal.SIGKILL)
+        owner.wait()
+        deadline = time.time() + 10
+        while time.time() < deadline:
+            try:
+                os.kill(collector, 0)
+            except ProcessLookupError:
+                break
+            stat = Path(f"/proc/{collector}/stat")
+            if stat.exists() and stat.read_text().split(") ")[-1].split()[0] == "Z":
+                break
+            time.sleep(0.1)
+        else:
+            raise AssertionError("the collector outlived its owner")
+    finally:
+        owner.kill()
