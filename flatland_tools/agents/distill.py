@@ -315,6 +315,11 @@ def _start_states(
     return pool
 
 
+def sequence_worker_keys(trainer: HRLTrainer) -> list[str]:
+    """The keys of the workers `trainer`'s sequence runs, at the abstract states it passes through."""
+    return [trainer.worker_key(macro, node) for macro, node in _sequence_nodes(trainer)]
+
+
 def _sequence_nodes(teacher: HRLTrainer) -> list[tuple[MacroStep, Node]]:
     """The teacher's sequence with the abstract state each macro-step starts from (via `reached`)."""
     out, node = [], teacher.root

@@ -39,9 +39,13 @@ def _acting_weights(net: torch.nn.Module, dtype: torch.dtype) -> dict[str, torch
 
 
 def _sequence_workers(trainer: Any, labels: list[str]) -> list[str]:
-    """Keys of the trainer's workers that carry out a macro-step of `labels` (node-specific ones too)."""
+    """Keys of the trainer's workers that carry out `labels` from the root, at the abstract states the
+    sequence passes through (a node-specific drag worker only where the sequence drags)."""
+    from flatland_tools.agents.distill import sequence_worker_keys
+
+    keys = [key for key in sequence_worker_keys(trainer) if key in trainer.workers]
     wanted = set(labels)
-    return [key for key in trainer.workers if key.partition(" @ ")[0] in wanted]
+    return keys or [key for key in trainer.workers if key.partition(" @ ")[0] in wanted]
 
 
 def pretrained_state(trainer: Any, source: dict[str, Any], dtype: str = "float16") -> dict[str, Any]:
