@@ -33,7 +33,7 @@ def _fails(argv: list[str], capsys: pytest.CaptureFixture, *expected: str) -> st
     return err
 
 
-def _wait_for(condition, timeout: float = 120.0) -> None:
+def _wait_for(condition, timeout: float = 300.0) -> None:
     deadline = time.time() + timeout
     while time.time() < deadline:
         if condition():

@@ -36,7 +36,7 @@ def _smoke(out: Path, *flags: str) -> list[str]:
 def test_help_shows_the_flags_a_user_needs() -> None:
     flags = {o for a in train_parser()._actions for o in a.option_strings if o.startswith("--")} - {"--help"}
     user = {"--scene", "--backend", "--inputs", "--profile", "--seed", "--out", "--resume", "--config", "--budget"}
-    assert flags == user | {"--init-from", "--baseline"}
+    assert flags == user | {"--init-from", "--baseline", "--device"}
 
 
 def test_a_pixel_run_goes_through_every_stage_and_reports_on_test_layouts(tmp_path: Path) -> None:

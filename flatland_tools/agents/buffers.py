@@ -116,6 +116,16 @@ class RolloutBuffer:
                     tensor.share_memory_()
         return self
 
+    def copy_(self, other: RolloutBuffer) -> RolloutBuffer:
+        """Copy every tensor of `other` (same shapes, any device) into this buffer, in place."""
+        for name, value in vars(self).items():
+            if isinstance(value, torch.Tensor):
+                value.copy_(getattr(other, name))
+            elif isinstance(value, dict):
+                for key, tensor in value.items():
+                    tensor.copy_(getattr(other, name)[key])
+        return self
+
     def set_obs(self, t: int, obs: Any) -> None:
         """Store the batched observation (numpy or torch, dict or array) at step ``t``."""
         _assign(self.obs, t, obs)
@@ -178,7 +188,8 @@ class ReplayBuffer:
         """Store one transition (``obs``/``next_obs``: array-like of ``obs_shape``; ``next_mask``:
         bool ``(n_actions,)`` of the actions allowed at ``next_obs``, None for all)."""
         i = self.pos
-        self.next_masks[i] = True if next_mask is None else torch.as_tensor(np.asarray(next_mask, dtype=bool))
+        mask = True if next_mask is None else torch.as_tensor(np.asarray(next_mask, dtype=bool), device=self.device)
+        self.next_masks[i] = mask
         self.obs[i] = torch.as_tensor(np.asarray(obs)).to(self.obs)
         self.next_obs[i] = torch.as_tensor(np.asarray(next_obs)).to(self.obs)
         self.actions[i] = int(action)

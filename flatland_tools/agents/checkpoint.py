@@ -5,6 +5,10 @@
 :func:`init_trainer_from` starts a new run (e.g. on another backend) from a run's manager, novelty
 counts and worker networks. A network that does not fit the configured scene and input mode raises
 ``ValueError`` naming the inputs and scene the checkpoint says it was trained with.
+
+Tensors are saved on the CPU whatever device the run trained on (`agents.devices.to_cpu`), and a
+run is rebuilt on the device its config names (or the one a caller asks for), so a run trained on a
+GPU resumes and is evaluated on a machine without one.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from typing import Any
 import torch
 
 from flatland_tools.agents.config import HRLConfig, deep_merge
+from flatland_tools.agents.devices import to_cpu
 from flatland_tools.agents.hrl import HRLTrainer
 from flatland_tools.backends import BackendState
 from flatland_tools.world import WorldState
@@ -70,8 +75,8 @@ def trainer_state_dict(trainer: HRLTrainer) -> dict[str, Any]:
         "novelty": trainer.novelty.state_dict(),
         "workers": {
             label: {
-                "net": w.net.state_dict(),
-                "optimizer": w.optimizer.state_dict(),
+                "net": to_cpu(w.net.state_dict()),
+                "optimizer": to_cpu(w.optimizer.state_dict()),
                 "steps": w.steps,
                 "rewards": list(w.rewards),
                 "success": list(w.success),
@@ -156,11 +161,14 @@ def _load_workers(
             worker.success = list(data["success"])
 
 
-def load_trainer(state: dict[str, Any], source: str = "checkpoint") -> HRLTrainer:
-    """Rebuild an `HRLTrainer` from `trainer_state_dict` output; ``ValueError`` (naming `source`, e.g.
-    "checkpoint PATH") if it is not one or its networks do not fit its scene and inputs."""
+def load_trainer(state: dict[str, Any], source: str = "checkpoint", device: str | None = None) -> HRLTrainer:
+    """Rebuild an `HRLTrainer` from `trainer_state_dict` output, on `device` (``auto``, ``cpu``,
+    ``cuda[:N]``; None: the one its config names); ``ValueError`` (naming `source`, e.g.
+    "checkpoint PATH") if it is not one, its networks do not fit its scene and inputs, or the device
+    is not on this machine."""
     check_format(state)
-    trainer = HRLTrainer(HRLConfig.from_dict(state["config"]))
+    recorded = state["config"] if device is None else {**state["config"], "device": device}
+    trainer = HRLTrainer(HRLConfig.from_dict(recorded))
     trainer.iteration = int(state["iteration"])
     trainer.env_steps = int(state["env_steps"])
     trainer.node = tuple(state["node"])

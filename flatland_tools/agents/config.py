@@ -12,11 +12,13 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 from flatland_tools.agents.ddqn import DDQNConfig
+from flatland_tools.agents.devices import check_device_name
 from flatland_tools.agents.ppo import PPOConfig
 
 PLANS = ("ways_home", "greedy")
 INPUTS = ("vision+proprio", "vision", "state")
 BACKENDS = ("pymunk", "pybullet")
+CAMERAS = ("auto", "schematic", "native")
 
 
 @dataclass
@@ -81,6 +83,9 @@ class HRLConfig:
     """Physics engine: ``pymunk`` (2D) or ``pybullet`` (3D)."""
     inputs: str = "vision+proprio"
     """Observations of the final workers: ``vision+proprio``, ``vision`` or ``state``."""
+    camera: str = "auto"
+    """What draws the pixel workers' images: ``schematic`` (the 2D renderer, either backend),
+    ``native`` (the engine's own camera, pybullet only) or ``auto`` (native on pybullet, else schematic)."""
     seed: int = 0
     """Seed of every generator of the run (layouts drawn from the training range)."""
     iterations: int = 200
@@ -145,6 +150,9 @@ class HRLConfig:
     """Default episodes of ``flatland-eval`` for this run."""
     torch_threads: int = 1
     """torch threads while training (one is fastest on a shared 2-core machine)."""
+    device: str = "auto"
+    """Where the networks train and act (workers, manager, distillation's students): ``auto`` (a GPU
+    when torch sees one, else the CPU), ``cpu``, ``cuda`` or ``cuda:N``; resolved when a run is built."""
     ppo: PPOConfig = field(default_factory=lambda: PPOConfig(anneal_lr=False, ent_coef=0.0))
     ddqn: DDQNConfig = field(default_factory=lambda: DDQNConfig(gamma=0.999, eps_decay_steps=150))
     pipeline: PipelineConfig = field(default_factory=PipelineConfig)
@@ -183,7 +191,11 @@ class HRLConfig:
         _one_of("scene", self.scene, None)
         _one_of("backend", self.backend, BACKENDS)
         _one_of("inputs", self.inputs, INPUTS)
+        _one_of("camera", self.camera, CAMERAS)
+        if self.camera == "native" and self.backend != "pybullet":
+            raise ValueError(f"config field 'camera' is 'native', which needs backend 'pybullet', got {self.backend!r}")
         _one_of("plan", self.plan, PLANS)
+        check_device_name(self.device, "config field 'device'")
         _one_of("novelty_mode", self.novelty_mode, ("first_visit", "inverse_sqrt"))
         _one_of("pipeline.teacher_inputs", self.pipeline.teacher_inputs, ("state", "same"))
         for name, low in (
@@ -234,6 +246,12 @@ class HRLConfig:
             _finite(name, self._get(name), positive=True)
         for name in ("ppo.gamma", "ppo.gae_lambda", "ddqn.gamma"):
             _fraction(name, self._get(name))
+
+    def image_camera(self) -> str:
+        """The camera the pixel workers were trained on: `camera` with ``auto`` resolved."""
+        if self.camera != "auto":
+            return self.camera
+        return "native" if self.backend == "pybullet" else "schematic"
 
     def _get(self, dotted: str) -> Any:
         value: Any = self

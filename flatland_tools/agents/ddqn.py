@@ -25,6 +25,7 @@ import torch
 import torch.nn.functional as F
 
 from flatland_tools.agents.buffers import ReplayBuffer
+from flatland_tools.agents.devices import resolve_device, to_cpu
 from flatland_tools.agents.networks import QNet
 
 __all__ = ["DDQNAgent", "DDQNConfig", "ddqn_target", "linear_schedule", "train_ddqn"]
@@ -57,7 +58,7 @@ class DDQNConfig:
     loss: str = "mse"  # "mse" (paper's compute_td_loss) or "huber"
     max_grad_norm: float | None = None
     seed: int | None = 0
-    device: str = "cpu"
+    device: str = "cpu"  # auto, cpu, cuda or cuda:N; in a run, `HRLConfig.device` decides instead
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-dict form (safe inside ``torch.save`` checkpoints); tuples become lists."""
@@ -121,13 +122,20 @@ class DDQNAgent:
 
     ``act(obs)`` -> int; ``observe(obs, action, reward, next_obs, terminated, duration)`` stores a
     transition and (every ``train_freq`` calls) runs :meth:`update`; ``state_dict()`` gives a
-    ``torch.load(weights_only=True)``-safe checkpoint.
+    ``torch.load(weights_only=True)``-safe checkpoint. The networks and the replay buffer live on
+    `device` (default: ``config.device`` resolved, see `agents.devices.resolve_device`).
     """
 
-    def __init__(self, obs_dim: int, n_actions: int, config: DDQNConfig | None = None) -> None:
+    def __init__(
+        self,
+        obs_dim: int,
+        n_actions: int,
+        config: DDQNConfig | None = None,
+        device: torch.device | str | None = None,
+    ) -> None:
         self.config = cfg = config or DDQNConfig()
         self.obs_dim, self.n_actions = int(obs_dim), int(n_actions)
-        self.device = torch.device(cfg.device)
+        self.device = resolve_device(cfg.device, "ddqn.device") if device is None else torch.device(device)
         self.generator = torch.Generator()
         if cfg.seed is not None:
             self.generator.manual_seed(cfg.seed)
@@ -174,7 +182,7 @@ class DDQNAgent:
         if float(torch.rand((), generator=self.generator)) < eps:
             choices = torch.nonzero(allowed).squeeze(1)
             return int(choices[torch.randint(len(choices), (), generator=self.generator)])
-        return int(self.q_values(obs).masked_fill(~allowed, float("-inf")).argmax())
+        return int(self.q_values(obs).masked_fill(~allowed.to(self.device), float("-inf")).argmax())
 
     # ---- learning ----
     def observe(
@@ -230,11 +238,12 @@ class DDQNAgent:
 
     # ---- checkpoints ----
     def state_dict(self, include_replay: bool = True) -> dict[str, Any]:
-        """Networks, optimizer, counters, RNG state, config (and the replay buffer): tensors and primitives."""
+        """Networks, optimizer, counters, RNG state, config (and the replay buffer): tensors (on the
+        CPU, whatever the agent's device) and primitives."""
         d: dict[str, Any] = {
-            "q": self.q.state_dict(),
-            "q_target": self.q_target.state_dict(),
-            "optimizer": self.optimizer.state_dict(),
+            "q": to_cpu(self.q.state_dict()),
+            "q_target": to_cpu(self.q_target.state_dict()),
+            "optimizer": to_cpu(self.optimizer.state_dict()),
             "num_steps": self.num_steps,
             "num_updates": self.num_updates,
             "rng": self.generator.get_state(),

@@ -15,10 +15,16 @@ states, which the teacher's start states only approximate.
 
 Nothing here is scripted: the teacher is the learned state-input hierarchy, and the manager (its
 macro-step sequence, Q-values, discovered nodes and start states) is carried over unchanged.
+
+Devices: the students, their labelled data and their training live on the students' device
+(`HRLConfig.device`); the teacher labels on its own device. Per env step, one batch of student
+observations goes to the device, and the student's and the teacher's actions come back once each
+for the envs; the labels themselves stay on the device.
 """
 
 from __future__ import annotations
 
+import copy
 import multiprocessing
 import os
 import time
@@ -33,7 +39,8 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from flatland_tools.agents.buffers import obs_to_tensor
-from flatland_tools.agents.hrl import HRLConfig, HRLTrainer, Node, Worker, act_greedy, make_subtask_env
+from flatland_tools.agents.devices import module_device, resolve_device, to_cpu
+from flatland_tools.agents.hrl import HRLConfig, HRLTrainer, Node, Worker, make_subtask_env
 from flatland_tools.agents.processes import exit_with_parent
 from flatland_tools.envs.observation import Observer
 from flatland_tools.spec.layout_ranges import TRAINING
@@ -76,32 +83,43 @@ class DistillConfig:
 
 
 class _Dataset:
-    """Ring buffer of (student observation, teacher action) pairs, stored as tensors."""
+    """Ring buffer of (student observation, teacher action) pairs, stored as tensors on `device`."""
 
-    def __init__(self, capacity: int) -> None:
+    def __init__(self, capacity: int, device: torch.device | str = "cpu") -> None:
         self.capacity = capacity
+        self.device = torch.device(device)
         self.obs: dict[str, torch.Tensor] = {}
         self.actions: torch.Tensor | None = None
         self.size = 0
         self.pos = 0
 
-    def add(self, obs: dict[str, np.ndarray], action: np.ndarray) -> None:
+    def add_batch(self, obs: dict[str, torch.Tensor], actions: torch.Tensor) -> None:
+        """Append N pairs at once (`obs`: tensors ``(N, ...)``, `actions` ``(N, A)``), in row order, as N
+        single appends would (only the last `capacity` if N is larger)."""
+        n = actions.shape[0]
         if self.actions is None:
-            self.obs = {k: torch.zeros((self.capacity, *v.shape), dtype=obs_to_tensor(v).dtype) for k, v in obs.items()}
-            self.actions = torch.zeros((self.capacity, *action.shape))
+            self.obs = {
+                k: torch.zeros((self.capacity, *v.shape[1:]), dtype=v.dtype, device=self.device) for k, v in obs.items()
+            }
+            self.actions = torch.zeros((self.capacity, *actions.shape[1:]), device=self.device)
+        skip = max(0, n - self.capacity)
+        index = (self.pos + skip + torch.arange(n - skip)) % self.capacity
+        index = index.to(self.device)
         for k, v in obs.items():
-            self.obs[k][self.pos] = obs_to_tensor(v)
-        self.actions[self.pos] = torch.as_tensor(action)
-        self.pos = (self.pos + 1) % self.capacity
-        self.size = min(self.size + 1, self.capacity)
+            self.obs[k][index] = v[skip:].to(self.device)
+        self.actions[index] = actions[skip:].to(self.device, torch.float32)
+        self.pos = (self.pos + n) % self.capacity
+        self.size = min(self.size + n, self.capacity)
 
     def minibatches(self, batch_size: int, generator: torch.Generator, samples: int | None = None) -> Any:
         """Minibatches of a random order of the data, `samples` in all (default: every sample once;
-        more than the data set holds: several passes)."""
+        more than the data set holds: several passes). The order is drawn on the CPU (`generator`), so
+        it is the same on every device."""
         assert self.actions is not None
         total = self.size if samples is None else samples
         passes = -(-total // self.size)
         order = torch.cat([torch.randperm(self.size, generator=generator) for _ in range(passes)])[:total]
+        order = order.to(self.device)
         for start in range(0, total, batch_size):
             idx = order[start : start + batch_size]
             yield {k: v[idx] for k, v in self.obs.items()}, self.actions[idx]
@@ -128,10 +146,11 @@ def distill_worker(
     """
     rng = np.random.default_rng(dcfg.seed)
     generator = torch.Generator().manual_seed(dcfg.seed)
+    device = module_device(student.net)
     envs = [make_subtask_env(config, macro, pool) for _ in range(dcfg.num_envs)]
     teachers_view = [Observer(env.unwrapped.world, "state") for env in envs]
     obs = [env.reset(seed=TRAINING.draw(rng))[0] for env in envs]
-    data = _Dataset(dcfg.buffer_size)
+    data = _Dataset(dcfg.buffer_size, device)
     optimizer = torch.optim.Adam(student.net.parameters(), lr=dcfg.learning_rate)
     history: dict[str, Any] = {"success": [], "loss": [], "env_steps": 0}
     start = time.perf_counter()
@@ -143,10 +162,13 @@ def distill_worker(
         beta = dcfg.beta if round_index == 0 else 0.0
         finished: list[bool] = []
         for _ in range(dcfg.steps_per_round // dcfg.num_envs):
-            own = _act_batch(student.policy(), obs)
+            batch = _stack(obs, device)
+            own_t = _act_batch(student.policy(), batch)
+            labels_t = _teacher_labels(teacher, teachers_view)
+            data.add_batch(batch, labels_t)
+            own, labels = own_t.cpu().numpy(), labels_t.cpu().numpy()
             for i, env in enumerate(envs):
-                label = act_greedy(teacher, teachers_view[i].observe())
-                data.add(obs[i], label)
+                label = labels[i]
                 action = label if rng.random() < beta else own[i]
                 obs[i], _, terminated, truncated, info = env.step(action)
                 if terminated or truncated:
@@ -198,16 +220,29 @@ def _fit_epoch(
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
-        losses.append(float(loss.detach()))
-    return float(np.mean(losses))
+        losses.append(loss.detach())
+    return float(np.mean(torch.stack(losses).tolist()))  # read back once, not once per minibatch
 
 
-def _act_batch(policy: torch.nn.Module, observations: list[dict[str, np.ndarray]]) -> np.ndarray:
-    """Greedy actions (N, A) in [-1, 1] for N observations, in one forward pass."""
-    batch = {k: np.stack([o[k] for o in observations]) for k in observations[0]}
+def _teacher_labels(teacher: torch.nn.Module, views: list[Observer]) -> torch.Tensor:
+    """The teacher's greedy actions (N, A) for the N envs' current states, on the teacher's device.
+    One forward pass per env (batch 1), as before devices: a batched pass rounds differently in the
+    last bits (~1e-6), which would change every distilled student."""
+    device = module_device(teacher)
+    return torch.cat([_act_batch(teacher, _stack([view.observe()], device)) for view in views])
+
+
+def _stack(observations: list[dict[str, np.ndarray]], device: torch.device) -> dict[str, torch.Tensor]:
+    """N observations as one batch of tensors ``(N, ...)`` on `device` (one copy per key)."""
+    return obs_to_tensor({k: np.stack([o[k] for o in observations]) for k in observations[0]}, device)
+
+
+def _act_batch(policy: torch.nn.Module, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+    """Greedy actions (N, A), clamped to [-1, 1], for a batch of N observations on the policy's
+    device, in one forward pass; left on that device."""
     with torch.no_grad():
-        action, *_ = policy.get_action_and_value(obs_to_tensor(batch), deterministic=True)
-    return np.clip(action.numpy(), -1.0, 1.0)
+        action, *_ = policy.get_action_and_value(batch, deterministic=True)
+    return action.clamp(-1.0, 1.0)
 
 
 def distill_trainer(
@@ -336,7 +371,8 @@ def _run_jobs(config: HRLConfig, jobs: list[tuple[Any, ...]], processes: int) ->
     """Distil every job, here or in `processes` worker processes; the students are trained in place.
 
     The jobs are independent (each has its own teacher, start states and seed), so both ways give the
-    same networks: a process gets a pickled copy of the student and sends back its trained weights.
+    same networks: a process gets a pickled CPU copy of the student and its teacher, moves them to
+    `HRLConfig.device`, and sends back its trained weights on the CPU.
     """
     if processes <= 1 or len(jobs) <= 1:
         return (distill_worker(config, w.macro, pool, teacher, w, dc) for _, w, teacher, pool, dc in jobs)
@@ -344,7 +380,9 @@ def _run_jobs(config: HRLConfig, jobs: list[tuple[Any, ...]], processes: int) ->
     pool_executor = ProcessPoolExecutor(max_workers=min(processes, len(jobs)), mp_context=context)
     try:
         futures = [
-            pool_executor.submit(_distill_in_process, config, w.macro, pool, teacher, w.net, dc, os.getpid())
+            pool_executor.submit(
+                _distill_in_process, config, w.macro, pool, _on_cpu(teacher), _on_cpu(w.net), dc, os.getpid()
+            )
             for _, w, teacher, pool, dc in jobs
         ]
         results = [future.result() for future in futures]
@@ -374,9 +412,16 @@ def _distill_in_process(
     exit_with_parent(parent_pid)
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     torch.set_num_threads(max(1, config.torch_threads))
+    device = resolve_device(config.device)
+    net, teacher = net.to(device), teacher.to(device)
     worker = Worker(macro, net, torch.optim.Adam(net.parameters()))
     history = distill_worker(config, macro, pool, teacher, worker, dcfg)
-    return worker.net.state_dict(), history
+    return to_cpu(worker.net.state_dict()), history
+
+
+def _on_cpu(module: torch.nn.Module) -> torch.nn.Module:
+    """`module` itself if it is on the CPU, else a CPU copy (what a spawned process is sent)."""
+    return module if module_device(module).type == "cpu" else copy.deepcopy(module).cpu()
 
 
 def _continue_from(worker: Worker, earlier: Worker) -> None:

@@ -101,15 +101,16 @@ def manager_env(
     worker: WorkerPolicy | None,
     max_macro_steps: int,
     backend: str | None = None,
-    camera: str = "schematic",
+    camera: str | None = None,
     max_worker_steps: int | None = None,
 ) -> ManagerEnv:
-    """A `ManagerEnv` of `config`'s scene and inputs (backend and worker step cap: `config`'s by default)."""
+    """A `ManagerEnv` of `config`'s scene and inputs (backend, camera and worker step cap: `config`'s
+    by default)."""
     return ManagerEnv(
         scene=config.scene,
         backend=backend or config.backend,
         inputs=config.inputs,
-        camera=camera,
+        camera=camera or config.image_camera(),
         worker=worker,
         max_worker_steps=max_worker_steps or config.worker_max_steps,
         max_macro_steps=max(1, max_macro_steps),
@@ -123,7 +124,7 @@ def evaluate_sequence(
     episodes: int,
     seed: int = 0,
     backend: str | None = None,
-    camera: str = "schematic",
+    camera: str | None = None,
     frame_hook_factory: Any = None,
     max_worker_steps: int | None = None,
     retries: int = 0,

@@ -18,6 +18,7 @@ import torch
 
 from flatland_tools import runs
 from flatland_tools.agents.checkpoint import load_module, shape_mismatch, trained_with
+from flatland_tools.agents.devices import resolve_device, to_cpu
 from flatland_tools.agents.evaluate import EvalResult
 from flatland_tools.agents.hrl import HRLConfig, StateKeyPolicy, act_greedy
 from flatland_tools.agents.networks import MLPActorCritic, WorkerNet
@@ -33,11 +34,15 @@ RUN_ONLY_KEYS = ("baseline", "init_from", "resumed_with", "scene_sha256")
 
 
 def make_tool_env(
-    config: HRLConfig, max_steps: int = 4000, backend: str | None = None, camera: str = "schematic"
+    config: HRLConfig, max_steps: int = 4000, backend: str | None = None, camera: str | None = None
 ) -> Any:
     """`ToolEnv` for `config` (+ frame stack for images); `backend` overrides the config's."""
     env = ToolEnv(
-        scene=config.scene, backend=backend or config.backend, inputs=config.inputs, camera=camera, max_steps=max_steps
+        scene=config.scene,
+        backend=backend or config.backend,
+        inputs=config.inputs,
+        camera=camera or config.image_camera(),
+        max_steps=max_steps,
     )
     return FrameStackImage(env, config.frame_stack) if config.inputs != "state" else env
 
@@ -63,6 +68,7 @@ def train_flat(config: HRLConfig, total_steps: int | None = None, eval_episodes:
     steps = total_steps or config.iterations * config.worker_steps
     probe = make_tool_env(config)
     net, policy = make_flat_net(config, probe)
+    net.to(resolve_device(config.device))  # the policy wraps `net` (or is it): it moves along
     envs = make_vec_env(lambda: make_tool_env(config), config.ppo.num_envs)
     ppo = PPOConfig(**{**config.ppo.to_dict(), "seed": config.seed})
     stats = train_ppo(envs, policy, ppo, steps)
@@ -77,7 +83,7 @@ def train_flat(config: HRLConfig, total_steps: int | None = None, eval_episodes:
         "train_success": float(np.mean(stats["episode_success"])) if stats["episode_success"] else 0.0,
         "eval_episodes": episodes,
         "eval_success": float(np.mean(result["success"])) if result["success"] else 0.0,
-        "net": net.state_dict(),
+        "net": to_cpu(net.state_dict()),
     }
 
 
@@ -120,8 +126,9 @@ def _flat_run_config(run_dir: Path, state: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in saved.items() if k not in RUN_ONLY_KEYS}
 
 
-def load_flat_policy(run_dir: Path, state: dict[str, Any] | None = None) -> FlatPolicy:
-    """Rebuild the flat policy of `run_dir` (its checkpoint `state`, if already loaded).
+def load_flat_policy(run_dir: Path, state: dict[str, Any] | None = None, device: str | None = None) -> FlatPolicy:
+    """Rebuild the flat policy of `run_dir` (its checkpoint `state`, if already loaded) on `device`
+    (``auto``, ``cpu``, ``cuda[:N]``; None: the one its config names).
 
     Raises `runs.RunDirError` (missing or corrupt files) or ``ValueError`` (not a flat checkpoint,
     or a network that does not fit the environment of the run's scene and inputs).
@@ -131,12 +138,12 @@ def load_flat_policy(run_dir: Path, state: dict[str, Any] | None = None) -> Flat
     if found != FLAT_FORMAT:
         raise ValueError(f"{run_dir} is not a flat-baseline run (checkpoint format {found!r}, not {FLAT_FORMAT!r})")
     data = _flat_run_config(run_dir, state)
-    config = HRLConfig.from_dict(data)
+    config = HRLConfig.from_dict(data if device is None else {**data, "device": device})
     probe = make_tool_env(config)
     net, policy = make_flat_net(config, probe)
     probe.close()
     load_module(net, state["net"], "flat policy network", data, f"checkpoint {run_dir / runs.CHECKPOINT}")
-    net.eval()
+    net.to(resolve_device(config.device)).eval()
     return FlatPolicy(config, net, policy)
 
 
@@ -156,7 +163,7 @@ def evaluate_flat(
     episodes: int,
     seed: int = 0,
     backend: str | None = None,
-    camera: str = "schematic",
+    camera: str | None = None,
     max_steps: int = 4000,
 ) -> EvalResult:
     """Run the flat policy greedily on `ToolEnv` for `episodes` layouts (seeds ``seed + i``, the same

@@ -39,6 +39,7 @@ import torch
 from flatland_tools.agents.config import PROFILES, HRLConfig, profile_config
 from flatland_tools.agents.curiosity import NoveltyBonus
 from flatland_tools.agents.ddqn import DDQNAgent
+from flatland_tools.agents.devices import resolve_device
 from flatland_tools.agents.masks import holds_in_all, macro_step_mask
 from flatland_tools.agents.overlapped_ppo import OverlappedPPO
 from flatland_tools.agents.plan_following import PlanFollowing
@@ -78,6 +79,8 @@ class HRLTrainer(PlanFollowing):
 
     def __init__(self, config: HRLConfig) -> None:
         self.config = config
+        self.device = resolve_device(config.device)
+        """Where every network of the run lives (`HRLConfig.device`, resolved; not saved)."""
         torch.set_num_threads(max(1, config.torch_threads))
         torch.manual_seed(config.seed)
         probe = World(_resolve(config.scene), config.backend)
@@ -85,7 +88,7 @@ class HRLTrainer(PlanFollowing):
         self.root: Node = probe.abstract_state()
         probe.close()
         config.ddqn.seed = config.seed
-        self.manager = DDQNAgent(len(self.root), len(self.macro_steps), config.ddqn)
+        self.manager = DDQNAgent(len(self.root), len(self.macro_steps), config.ddqn, device=self.device)
         self.novelty = NoveltyBonus(config.novelty_scale, config.novelty_mode)
         self.novelty(self.root)
         self.workers: dict[str, Worker] = {}
@@ -130,7 +133,7 @@ class HRLTrainer(PlanFollowing):
         key = self.worker_key(macro, node)
         if key not in self.workers:
             env = make_subtask_env(self.config, macro, None)
-            net = make_worker_net(self.config, env)
+            net = make_worker_net(self.config, env).to(self.device)
             env.close()
             cfg = self.config.ppo
             optimizer = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate, eps=cfg.adam_eps)
@@ -251,7 +254,7 @@ class HRLTrainer(PlanFollowing):
         elif (self.node, action) in self.reached:  # keep where it led, note how reliable it is now
             self.reached[(self.node, action)] = (self.reached[(self.node, action)][0], rate)
         q_values = self.manager.q_values(obs)
-        q_allowed = q_values[torch.as_tensor(self.allowed(self.node))]
+        q_allowed = q_values[torch.as_tensor(self.allowed(self.node), device=q_values.device)]
         update = self.manager.observe(
             obs, action, reward, np.asarray(next_node, np.float32), goal, max(1, round(steps)), self.allowed(next_node)
         )

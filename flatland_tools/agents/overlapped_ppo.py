@@ -13,6 +13,11 @@ stored, so the clipped objective is a trust region around the policy that really
 APPO and Sample Factory); GAE uses that policy's values. ``tests/agents/test_overlapped_ppo.py``
 checks the lag by hand and that the toy task is still learnt.
 
+Devices: the collector always acts on the CPU (its own copy of the network, shared-memory
+buffers); the learner updates on the net's device. For a GPU net each rollout is copied to the
+device once, before its update (about 90 MB for 8 x 128 stacked 84x84 frames), and the weights are
+copied back to the collector's shared slots once per update.
+
     with OverlappedPPO(make_env, net, PPOConfig()) as ppo:   # spawns the collector, builds the envs
         result = ppo.learn(100_000)                           # same result dict as train_ppo
 """
@@ -36,6 +41,7 @@ import torch.multiprocessing as mp
 from torch import nn
 
 from flatland_tools.agents.buffers import RolloutBuffer
+from flatland_tools.agents.devices import module_device
 from flatland_tools.agents.ppo import PPOConfig, ppo_update
 from flatland_tools.agents.processes import exit_with_parent
 from flatland_tools.agents.rollout import RolloutCarry, collect_rollout, make_vec_env, seeded_generator
@@ -91,7 +97,8 @@ class OverlappedPPO:
         env_fn: builds one env (``Box`` actions; ``Box`` or ``Dict`` observations). It is sent to a
             spawned process, so it must be picklable: a module-level function, class or
             ``functools.partial`` of one, not a lambda or a local function.
-        net: actor-critic trained in place (``get_value``, ``get_action_and_value``); CPU only.
+        net: actor-critic trained in place (``get_value``, ``get_action_and_value``) on its own
+            device; the collector acts with a CPU copy of it.
         config: :class:`PPOConfig`; ``num_envs`` envs of ``num_steps`` steps per rollout.
         optimizer: continue with an existing optimizer over ``net``'s parameters (else a new Adam).
 
@@ -114,8 +121,7 @@ class OverlappedPPO:
                 f"env_fn must be picklable (a module-level function, class or functools.partial of one, "
                 f"not a lambda or a local function): the collector runs in a spawned process ({exc})"
             ) from exc
-        if next(net.parameters()).device.type != "cpu":
-            raise ValueError("OverlappedPPO trains on the CPU only; move net to 'cpu'")
+        self.device = module_device(net)
         probe = env_fn()
         obs_space, act_space = probe.observation_space, probe.action_space
         probe.close()
@@ -126,16 +132,23 @@ class OverlappedPPO:
             RolloutBuffer(cfg.num_steps, cfg.num_envs, obs_space, tuple(act_space.shape)).share_memory_()
             for _ in range(2)
         ]
-        self._weights = [{k: v.detach().clone().share_memory_() for k, v in net.state_dict().items()} for _ in range(2)]
+        self._device_buffer = (  # where a rollout is copied for the learner's update (None: on the CPU)
+            None
+            if self.device.type == "cpu"
+            else RolloutBuffer(cfg.num_steps, cfg.num_envs, obs_space, tuple(act_space.shape), self.device)
+        )
+        self._weights = [
+            {k: v.detach().cpu().clone().share_memory_() for k, v in net.state_dict().items()} for _ in range(2)
+        ]
         if optimizer is None:
             optimizer = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate, eps=cfg.adam_eps)
         self.optimizer = optimizer
-        self._generator = seeded_generator(None if cfg.seed is None else cfg.seed + 1)
+        self._generator = seeded_generator(None if cfg.seed is None else cfg.seed + 1, self.device)
         context = mp.get_context("spawn")
         self._commands, self._results = context.Queue(), context.Queue()
         self._process = context.Process(
             target=_collector_main,
-            args=(env_fn, cfg.num_envs, copy.deepcopy(net), self.buffers, self._weights, cfg),
+            args=(env_fn, cfg.num_envs, copy.deepcopy(net).cpu(), self.buffers, self._weights, cfg),
             kwargs={"commands": self._commands, "results": self._results, "parent_pid": os.getpid()},
             daemon=True,
         )
@@ -198,7 +211,10 @@ class OverlappedPPO:
                 for g in self.optimizer.param_groups:
                     g["lr"] = cfg.learning_rate * (1.0 - (update - 1.0) / num_updates)
             self.net.train()
-            stats = ppo_update(self.net, self.optimizer, self.buffers[current], cfg, self._generator)
+            rollout = self.buffers[current]
+            if self._device_buffer is not None:
+                rollout = self._device_buffer.copy_(rollout)
+            stats = ppo_update(self.net, self.optimizer, rollout, cfg, self._generator)
             self.global_step += batch
             for k, v in new.items():
                 episodes[k].extend(

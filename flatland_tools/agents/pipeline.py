@@ -158,7 +158,9 @@ class Pipeline:
         self.log(f"stage {stage} done in {self.stage_log.wall_s.get(stage, 0.0):.0f} s: {shown}")
 
     def load(self, path: str = runs.CHECKPOINT) -> HRLTrainer:
-        return load_trainer(runs.load_checkpoint(self.out, path), f"checkpoint {self.out / path}")
+        """The trainer saved at `path`, on the run's device (`HRLConfig.device`, maybe changed on resume)."""
+        state = runs.load_checkpoint(self.out, path)
+        return load_trainer(state, f"checkpoint {self.out / path}", device=self.config.device)
 
     # the stages
 

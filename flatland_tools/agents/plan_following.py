@@ -181,7 +181,8 @@ class PlanFollowing:
         node, plan, seen = self.root, [], set()
         for _ in range(self.config.max_depth):
             q = self.manager.q_values(np.asarray(node, np.float32))
-            action = int(q.masked_fill(~torch.as_tensor(self.allowed(node)), float("-inf")).argmax())
+            allowed = torch.as_tensor(self.allowed(node), device=q.device)
+            action = int(q.masked_fill(~allowed, float("-inf")).argmax())
             plan.append(self.macro_steps[action])
             edge = self.edges.get((node, action))
             if edge is None or edge[0] == node or (node, action) in seen:

@@ -106,6 +106,8 @@ def ppo_update(
 
     Transitions with ``valid == 0`` are masked out of the loss and of the advantage normalisation.
     Returns the mean over minibatches of :func:`ppo_loss`'s stats plus ``explained_variance``.
+    Runs on ``buf.device`` (the net's; `generator` must be on it too): the stats are read back to
+    the host once per epoch, not once per minibatch.
     """
     cfg = config
     batch = buf.num_steps * buf.num_envs
@@ -119,7 +121,7 @@ def ppo_update(
     n_mb = 0
     for _epoch in range(cfg.update_epochs):
         perm = torch.randperm(batch, generator=generator, device=buf.device)
-        kls = []
+        epoch_stats: list[dict[str, torch.Tensor]] = []
         for start in range(0, batch, mb_size):
             mb = perm[start : start + mb_size]
             mask = b_valid[mb] if use_mask else None
@@ -148,10 +150,14 @@ def ppo_update(
             if cfg.max_grad_norm is not None and cfg.max_grad_norm > 0:
                 nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
             optimizer.step()
-            for k, v in st.items():
-                sums[k] = sums.get(k, 0.0) + float(v)
-            kls.append(float(st["approx_kl"]))
+            epoch_stats.append(st)
+        keys = list(epoch_stats[0])
+        table = torch.stack([torch.stack([st[k].float() for k in keys]) for st in epoch_stats]).tolist()
+        for row in table:  # the same float sums, in the same order, as adding each minibatch's
+            for k, v in zip(keys, row, strict=True):
+                sums[k] = sums.get(k, 0.0) + v
             n_mb += 1
+        kls = [row[keys.index("approx_kl")] for row in table]
         if cfg.target_kl is not None and float(np.mean(kls)) > cfg.target_kl:
             break
     with torch.no_grad():

@@ -120,6 +120,9 @@ def collect_rollout(
     terminate) at step t. NEXT_STEP: ``valid[t, i] = 0`` for the reset step after an episode end.
     Actions sent to the env are clipped to the action space; the unclipped sample is stored.
     Finished episodes are appended to ``carry.episodes``. Returns the updated ``carry``.
+
+    Everything stays on ``buf.device`` (the net's): per step one host-to-device copy of the
+    observation, one of the step's rewards and flags, and one device-to-host copy of the action.
     """
     mode = autoreset_mode(envs)
     device = buf.device
@@ -132,16 +135,15 @@ def collect_rollout(
     with torch.no_grad():
         for t in range(buf.num_steps):
             carry.global_step += n_envs
-            buf.set_obs(t, next_obs)
+            obs_t = obs_to_tensor(next_obs, device)  # one copy to the device, for the buffer and the net
+            buf.set_obs(t, obs_t)
             valid = ~carry.prev_done if mode == AutoresetMode.NEXT_STEP else np.ones(n_envs, dtype=bool)
-            buf.valid[t] = torch.as_tensor(valid, dtype=torch.float32)
-            action, logprob, _, value = net.get_action_and_value(obs_to_tensor(next_obs, device), generator=generator)
+            action, logprob, _, value = net.get_action_and_value(obs_t, generator=generator)
             buf.actions[t], buf.logprobs[t], buf.values[t] = action, logprob, value
             next_obs, reward, term, trunc, infos = envs.step(np.clip(action.cpu().numpy(), low, high))
             term, trunc = np.asarray(term, bool), np.asarray(trunc, bool)
-            buf.rewards[t] = torch.as_tensor(np.asarray(reward, np.float32))
-            buf.terminations[t] = torch.as_tensor(term, dtype=torch.float32)
-            buf.truncations[t] = torch.as_tensor(trunc, dtype=torch.float32)
+            flags = np.stack([valid, np.asarray(reward, np.float32), term, trunc]).astype(np.float32)
+            buf.valid[t], buf.rewards[t], buf.terminations[t], buf.truncations[t] = torch.from_numpy(flags).to(device)
 
             if mode == AutoresetMode.SAME_STEP:
                 boot = np.flatnonzero(trunc & ~term)

@@ -12,6 +12,7 @@ import torch
 
 from flatland_tools.agents.buffers import obs_to_tensor
 from flatland_tools.agents.config import HRLConfig
+from flatland_tools.agents.devices import module_device
 from flatland_tools.agents.networks import MLPActorCritic, WorkerNet
 from flatland_tools.agents.planning import Node
 from flatland_tools.envs import FrameStackImage, SubtaskEnv
@@ -51,6 +52,7 @@ def make_subtask_env(config: HRLConfig, macro: MacroStep, pool: list[WorldState]
         scene=config.scene,
         backend=config.backend,
         inputs=config.inputs,
+        camera=config.image_camera(),
         macro_step=macro,
         start_states=pool,
         max_steps=config.worker_max_steps,
@@ -99,11 +101,11 @@ class Worker:
 
 
 def act_greedy(policy: torch.nn.Module, obs: dict[str, np.ndarray]) -> np.ndarray:
-    """The policy's mean action for one observation, clipped to [-1, 1]."""
+    """The policy's mean action for one observation, computed on the policy's device, clipped to [-1, 1]."""
     with torch.no_grad():
-        batch = {k: v.unsqueeze(0) for k, v in obs_to_tensor(obs, torch.device("cpu")).items()}
+        batch = {k: v.unsqueeze(0) for k, v in obs_to_tensor(obs, module_device(policy)).items()}
         action, *_ = policy.get_action_and_value(batch, deterministic=True)
-    return np.clip(action[0].numpy(), -1.0, 1.0)
+    return np.clip(action[0].cpu().numpy(), -1.0, 1.0)
 
 
 def run_worker(

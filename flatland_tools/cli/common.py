@@ -64,11 +64,23 @@ def config_overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def flag_overrides(args: argparse.Namespace, settings: dict[str, Any]) -> dict[str, Any]:
-    """Config fields the flags set: the explicit `settings` and ``--budget``."""
+    """Config fields the flags set: the explicit `settings`, ``--budget`` and ``--device``."""
     out: dict[str, Any] = dict(settings)
     if args.budget is not None:
         out["pipeline"] = {"budget_steps": args.budget}
+    if getattr(args, "device", None) is not None:
+        out["device"] = args.device
     return out
+
+
+def check_device(config: Any) -> None:
+    """Exit 2 (one ``error:`` line) unless this machine has the device `config` asks for."""
+    from flatland_tools.agents.devices import resolve_device
+
+    try:
+        resolve_device(config.device)
+    except ValueError as exc:
+        fail(f"{exc}; pass --device auto or --device cpu")
 
 
 def resolve_config(args: argparse.Namespace) -> Any:

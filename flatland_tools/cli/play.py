@@ -53,9 +53,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--camera",
         choices=("schematic", "native"),
-        default="schematic",
+        default=None,
         help="what films the episodes (and what pixel agents see): the schematic top-down renderer, or "
-        "PyBullet's own camera (native, needs --backend pybullet); default schematic",
+        "PyBullet's own camera (native, needs --backend pybullet); default: the camera the agent was "
+        "trained on where the backend has it, else schematic",
     )
     p.add_argument(
         "--render",
@@ -128,9 +129,12 @@ def _player(args: argparse.Namespace) -> Any:
     from flatland_tools.demo import agent_player, oracle_player
 
     if args.agent is None:
+        args.camera = args.camera or "schematic"
         return oracle_player(args.scene or "paper_t_tool", args.backend or "pymunk")
     trainer, name = _load_agent(args.agent)
     backend = args.backend or trainer.config.backend
+    trained = trainer.config.image_camera()
+    args.camera = args.camera or (trained if trained != "native" or backend == "pybullet" else "schematic")
     if args.camera == "native" and backend != "pybullet":
         fail(f"--camera native needs --backend pybullet, but --agent {args.agent} would play on {backend}")
     return agent_player(trainer, name, backend)
@@ -162,7 +166,7 @@ def load_run_agent(run_dir: Path) -> Any:
     state = runs.load_checkpoint(run_dir)
     if is_flat_run(run_dir, state):
         raise ValueError(f"{run_dir} is a flat-baseline run; flatland-play plays hierarchical runs")
-    trainer = load_trainer(state, f"checkpoint {run_dir / runs.CHECKPOINT}")
+    trainer = load_trainer(state, f"checkpoint {run_dir / runs.CHECKPOINT}", device="auto")  # a GPU run plays anywhere
     trainer.config.scene = runs.run_scene(run_dir, trainer.config.scene, warn=lambda m: print(m, file=sys.stderr))
     return trainer
 

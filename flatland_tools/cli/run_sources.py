@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from flatland_tools.cli.common import (
+    check_device,
     check_scene,
     config_overrides,
     default_out,
@@ -70,6 +71,7 @@ def new_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Any, Path]:
 
     config = resolve_config(args)
     check_scene(config.scene)
+    check_device(config)
     out: Path = args.out or default_out(args, config)
     _refuse_existing(out, runs)
     trainer = _build(HRLTrainer, hierarchy_config(config))
@@ -98,7 +100,7 @@ def reused_teacher(config: Any, runs: Any) -> tuple[Path, Any, str]:
     if not all(s in stages.finished for s in TEACHER_STAGES):
         fail(f"pipeline.teacher_from {source} has not finished its teacher's stages {list(TEACHER_STAGES)}")
     theirs, ours = hierarchy_config(run_config(source, runs)).to_dict(), hierarchy_config(config).to_dict()
-    differ = sorted(k for k in ours if k not in ("pipeline", "inputs") and ours[k] != theirs.get(k))
+    differ = sorted(k for k in ours if k not in ("pipeline", "inputs", "device") and ours[k] != theirs.get(k))
     if differ:
         fail(f"pipeline.teacher_from {source} was trained with other settings: {', '.join(differ)}")
     name = TEACHER if (source / TEACHER).is_file() else runs.CHECKPOINT
@@ -171,6 +173,8 @@ def resume_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Any, Path]:
     overrides = {**config_overrides(args), **flag_overrides(args, {})}
     if overrides:
         config = _merged(args, config, overrides, merge_config)
+    check_device(config)  # before config.json records a device this machine lacks
+    if overrides:
         recorded = runs.read_json(out / runs.CONFIG)
         history = [*recorded.get("resumed_with", []), {"config": str(args.config), "fields": overrides}]
         origin = {k: v for k, v in recorded.items() if k in RUN_ONLY_KEYS and k != "resumed_with"}
@@ -197,7 +201,7 @@ def _resumed_trainer(out: Path, config: Any, runs: Any) -> Any:
     try:
         state = runs.load_checkpoint(out)
         runs.name_recorded_scene(state, config.scene)
-        return load_trainer(state, f"checkpoint {out / runs.CHECKPOINT}")
+        return load_trainer(state, f"checkpoint {out / runs.CHECKPOINT}", device=config.device)
     except (runs.RunDirError, ValueError, KeyError, TypeError) as exc:
         fail(f"cannot resume: {exc}")
 
@@ -249,6 +253,7 @@ def init_from_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Any, Path]:
             f"this run's hierarchy (inputs={hierarchy_config(config).inputs}) cannot start from"
         )
     check_scene(config.scene)
+    check_device(config)
     out: Path = args.out or Path("runs") / f"{source.name}-ft-{config.backend}"
     _refuse_existing(out, runs)
     try:
@@ -265,6 +270,7 @@ def train_flat_baseline(args: argparse.Namespace, runs: Any) -> None:
 
     config = resolve_config(args)
     check_scene(config.scene)
+    check_device(config)
     out: Path = args.out or default_out(args, config).with_name(f"flat-{default_out(args, config).name}")
     _refuse_existing(out, runs)
     if (out / "flat_summary.json").exists():

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from flatland_tools.agents.devices import DEVICE_CHOICES
 from flatland_tools.cli.common import BACKENDS, INPUTS, PROFILES, fail
 
 
@@ -38,6 +39,12 @@ def train_parser() -> argparse.ArgumentParser:
         "--inputs", choices=INPUTS, default=None, help="the final agent's observations (default vision+proprio)"
     )
     p.add_argument("--profile", choices=PROFILES, default=None, help="budget preset (default quick)")
+    p.add_argument(
+        "--device",
+        choices=DEVICE_CHOICES,
+        default=None,
+        help="where the networks train: auto (a GPU if torch sees one), cpu or cuda (default auto; resumed: the run's)",
+    )
     p.add_argument("--seed", type=int, default=None, help="seed of every generator of the run (default 0)")
     p.add_argument("--out", type=Path, default=None, help="run directory (default runs/<profile>-<inputs>-s<seed>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from where it stopped")

@@ -18,12 +18,13 @@ AGENT = FOLDER / "agent.pt"
 """The shipped agent's file."""
 
 
-def load_pretrained(path: str | Path | None = None) -> Any:
-    """The `HRLTrainer` of a pretrained-agent file (default: the shipped `AGENT`); ``ValueError``
-    naming the file if it is missing, corrupt or does not fit its scene."""
+def load_pretrained(path: str | Path | None = None, device: str = "auto") -> Any:
+    """The `HRLTrainer` of a pretrained-agent file (default: the shipped `AGENT`) on `device` (``auto``,
+    ``cpu``, ``cuda[:N]``); ``ValueError`` naming the file if it is missing, corrupt or does not fit
+    its scene."""
     from flatland_tools.pretrained.weights import load_pretrained as load
 
-    return load(Path(path) if path is not None else AGENT)
+    return load(Path(path) if path is not None else AGENT, device)
 
 
 def pretrained_state(trainer: Any, source: dict[str, Any], dtype: str = "float16") -> dict[str, Any]:

@@ -32,7 +32,7 @@ TRAINING_ONLY = ("critic.",)
 def _acting_weights(net: torch.nn.Module, dtype: torch.dtype) -> dict[str, torch.Tensor]:
     """`net`'s state_dict without the `TRAINING_ONLY` entries, cast to `dtype`."""
     return {
-        name: tensor.detach().to(dtype).clone()
+        name: tensor.detach().to("cpu", dtype).clone()
         for name, tensor in net.state_dict().items()
         if not name.startswith(TRAINING_ONLY)
     }
@@ -61,10 +61,10 @@ def pretrained_state(trainer: Any, source: dict[str, Any], dtype: str = "float16
     return {
         "format": PRETRAINED_FORMAT,
         "dtype": dtype,
-        "config": config.to_dict(),
+        "config": {**config.to_dict(), "device": "auto"},  # whatever it trained on, it acts anywhere
         "sequence": labels,
         "workers": {key: _acting_weights(trainer.workers[key].net, cast) for key in _sequence_workers(trainer, labels)},
-        "manager": {"q": {k: v.detach().to(cast).clone() for k, v in trainer.manager.q.state_dict().items()}},
+        "manager": {"q": {k: v.detach().to("cpu", cast).clone() for k, v in trainer.manager.q.state_dict().items()}},
         "source": dict(source),
     }
 
@@ -86,10 +86,11 @@ def read_pretrained(path: Path) -> dict[str, Any]:
     return state
 
 
-def load_pretrained(path: Path) -> Any:
-    """An `HRLTrainer` that acts as the file's agent: its workers' acting weights (float32), its
-    manager's Q-network, and ``sequence()`` returning the file's sequence. ``ValueError`` naming
-    `path` if the file is missing, corrupt, or its weights do not fit its scene."""
+def load_pretrained(path: Path, device: str = "auto") -> Any:
+    """An `HRLTrainer` that acts as the file's agent on `device` (``auto``, ``cpu``, ``cuda[:N]``): its
+    workers' acting weights (float32), its manager's Q-network, and ``sequence()`` returning the
+    file's sequence. ``ValueError`` naming `path` if the file is missing, corrupt, or its weights do
+    not fit its scene (or the device is not on this machine)."""
     from flatland_tools.agents.checkpoint import load_module
     from flatland_tools.agents.config import HRLConfig
     from flatland_tools.agents.hrl import HRLTrainer
@@ -97,7 +98,7 @@ def load_pretrained(path: Path) -> Any:
     state = read_pretrained(path)
     source = f"pretrained agent {path}"
     try:
-        config = HRLConfig.from_dict({**state["config"], "plan": "ways_home"})  # sequence() follows chosen_plan
+        config = HRLConfig.from_dict({**state["config"], "plan": "ways_home", "device": device})  # plan: chosen_plan
         trainer = HRLTrainer(config)
         by_label = {m.label: m for m in trainer.macro_steps}
         unknown = [label for label in state["sequence"] if label not in by_label]

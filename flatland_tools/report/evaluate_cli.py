@@ -59,6 +59,8 @@ class LoadedRun:
     """`HRLTrainer` of a hierarchical run (None for a flat baseline)."""
     flat: Any = None
     """`FlatPolicy` of a flat-baseline run (None for a hierarchical one)."""
+    camera: str = "schematic"
+    """The camera it is evaluated with (its training camera unless ``--camera ... --transfer``)."""
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -78,7 +80,18 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--backend", choices=("pymunk", "pybullet"), default=None, help="default: each run's backend")
     p.add_argument(
-        "--camera", choices=("schematic", "native"), default="schematic", help="native needs the pybullet backend"
+        "--device", choices=("auto", "cpu", "cuda"), default="auto", help="where the networks act (auto: a GPU if any)"
+    )
+    p.add_argument(
+        "--camera",
+        choices=("schematic", "native"),
+        default=None,
+        help="what draws the images (default: the camera each run was trained on; native needs pybullet)",
+    )
+    p.add_argument(
+        "--transfer",
+        action="store_true",
+        help="allow a camera other than the one a pixel run was trained on (a transfer experiment)",
     )
     p.add_argument("--episodes", type=int, default=100, help="seeded layouts per agent")
     p.add_argument(
@@ -118,13 +131,13 @@ def main(argv: list[str] | None = None) -> None:
     per_run = {r.name: _evaluate_hierarchical(r, args) for r in hierarchical}
     aggregates = _aggregates(hierarchical, per_run)
     flat_rows = {r.name: _evaluate_flat_run(r, args) for r in loaded if r.flat is not None}
-    baselines = {} if args.no_baselines else _baseline_rows(loaded[0].config, args)
+    baselines = {} if args.no_baselines else _baseline_rows(loaded[0], args)
     shown = {**_shown_per_run(hierarchical, per_run, aggregates, args.no_per_run), **aggregates, **flat_rows}
     _write_tables({**shown, **baselines}, {**per_run, **aggregates, **flat_rows, **baselines}, loaded, args)
     runs.atomic_write_bytes(args.out / "command.txt", (shlex.join(["flatland-eval", *argv]) + "\n").encode())
     if hierarchical:
         _write_curves(hierarchical, args.out)
-        _write_episode_media(hierarchical[0].trainer, per_run[hierarchical[0].name], args, args.out)
+        _write_episode_media(hierarchical[0], per_run[hierarchical[0].name], args, args.out)
     print((args.out / "table1.md").read_text())
     print((args.out / "table2.md").read_text())
     print(f"wrote {args.out}")
@@ -154,18 +167,37 @@ def _load_runs(args: argparse.Namespace) -> list[LoadedRun]:
     names: set[str] = set()
     for run_dir, flat_only in [(d, False) for d in args.run_dirs] + [(d, True) for d in args.baseline_run]:
         try:
-            run = _load_run(run_dir, flat_only, names)
+            run = _load_run(run_dir, flat_only, names, args.device)
         except (runs.RunDirError, ValueError, KeyError, TypeError) as exc:
             _fail(f"cannot evaluate {run_dir}: {exc}")
-        backend = args.backend or run.config.backend
-        if args.camera == "native" and backend != "pybullet":
-            _fail(f"--camera native needs the pybullet backend, but {run_dir} would be evaluated on {backend}")
+        run.camera = _camera(run, args)
         names.add(run.name)
         loaded.append(run)
     return loaded
 
 
-def _load_run(run_dir: Path, flat_only: bool, taken: set[str]) -> LoadedRun:
+def _camera(run: LoadedRun, args: argparse.Namespace) -> str:
+    """The camera `run` is evaluated with, or exit 2 on a camera the backend lacks or (for a pixel
+    run, without ``--transfer``) one it was not trained on."""
+    backend = args.backend or run.config.backend
+    trained = run.config.image_camera()
+    camera = args.camera or (trained if trained != "native" or backend == "pybullet" else None)
+    if camera is None:
+        _fail(
+            f"{run.path} was trained on PyBullet's native camera, which {backend} lacks: "
+            "evaluate it on --backend pybullet, or pass --camera schematic --transfer"
+        )
+    if camera == "native" and backend != "pybullet":
+        _fail(f"--camera native needs the pybullet backend, but {run.path} would be evaluated on {backend}")
+    if camera != trained and run.config.inputs != "state" and not args.transfer:
+        _fail(
+            f"{run.path} was trained on the {trained} camera, not {camera}: "
+            "add --transfer to evaluate it on another camera on purpose"
+        )
+    return camera
+
+
+def _load_run(run_dir: Path, flat_only: bool, taken: set[str], device: str = "auto") -> LoadedRun:
     """Load one run directory (read-only); ``RunDirError``/``ValueError`` say what is wrong."""
     from flatland_tools.agents.flat import is_flat_run, load_flat_policy
 
@@ -173,15 +205,15 @@ def _load_run(run_dir: Path, flat_only: bool, taken: set[str]) -> LoadedRun:
         raise runs.RunDirError(f"run directory {run_dir} does not exist")
     state = runs.load_checkpoint(run_dir)
     if flat_only or is_flat_run(run_dir, state):
-        flat = load_flat_policy(run_dir, state)
+        flat = load_flat_policy(run_dir, state, device)
         name = _unique(f"flat PPO: {run_dir.name} ({flat.config.inputs})", run_dir, taken)
         return LoadedRun(run_dir, name, flat.config, flat=flat)
-    trainer = _load_hierarchical(run_dir, state)
+    trainer = _load_hierarchical(run_dir, state, device)
     name = _unique(f"{run_dir.name} ({trainer.config.inputs})", run_dir, taken)
     return LoadedRun(run_dir, name, trainer.config, trainer=trainer)
 
 
-def _load_hierarchical(run_dir: Path, state: dict[str, Any]) -> Any:
+def _load_hierarchical(run_dir: Path, state: dict[str, Any], device: str = "auto") -> Any:
     """The `HRLTrainer` of a hierarchical checkpoint, after checking it against ``config.json``."""
     from flatland_tools.agents.checkpoint import check_format, load_trainer, shape_mismatch, trained_with
 
@@ -196,7 +228,7 @@ def _load_hierarchical(run_dir: Path, state: dict[str, Any]) -> Any:
         if shape_mismatch(state["config"], listed):
             trained = trained_with(state["config"])
             raise ValueError(f"{source} was trained with {trained} but {path} says {trained_with(listed)}")
-    trainer = load_trainer(state, source)
+    trainer = load_trainer(state, source, device=device)
     if path.is_file():  # the run's own copy of its scene, not the file it started from
         trainer.config.scene = runs.run_scene(run_dir, listed["scene"], warn=lambda m: print(m, file=sys.stderr))
     return trainer
@@ -213,7 +245,7 @@ def _evaluate_hierarchical(run: LoadedRun, args: argparse.Namespace) -> dict[str
     trainer = run.trainer
     sequence = trainer.sequence()
     worker = LearnedWorker(trainer.workers, trainer.config.frame_stack, trainer.worker_key)
-    common = (args.episodes, args.seed, args.backend, args.camera)
+    common = (args.episodes, args.seed, args.backend, run.camera)
     title = f"{run.name}"
     result = evaluate_sequence(trainer.config, sequence, worker, *common, retries=args.retries, progress=title)
     print(f"{run.path}: {' | '.join(result.sequence)} -> overall {result.overall_success:.0%}")
@@ -236,7 +268,7 @@ def _evaluate_hierarchical(run: LoadedRun, args: argparse.Namespace) -> dict[str
 def _evaluate_flat_run(run: LoadedRun, args: argparse.Namespace) -> dict[str, Any]:
     from flatland_tools.agents.flat import evaluate_flat
 
-    result = evaluate_flat(run.flat, args.episodes, args.seed, args.backend, args.camera)
+    result = evaluate_flat(run.flat, args.episodes, args.seed, args.backend, run.camera)
     print(f"{run.path}: flat PPO -> overall {result.overall_success:.0%}")
     return result.to_dict()
 
@@ -263,14 +295,15 @@ def _shown_per_run(
     return {r.name: per_run[r.name] for r in hierarchical if r.name not in covered}
 
 
-def _baseline_rows(config: Any, args: argparse.Namespace) -> dict[str, dict[str, Any]]:
-    """The scripted oracle's and a random policy's rows on the T plan of `config`'s scene."""
+def _baseline_rows(run: LoadedRun, args: argparse.Namespace) -> dict[str, dict[str, Any]]:
+    """The scripted oracle's and a random policy's rows on the T plan of `run`'s scene."""
     from flatland_tools.agents.evaluate import evaluate_sequence
     from flatland_tools.oracle import t_tool_plan
     from flatland_tools.spec import resolve_scene
 
+    config = run.config
     plan = t_tool_plan(resolve_scene(config.scene))
-    common = (args.episodes, args.seed, args.backend, args.camera)
+    common = (args.episodes, args.seed, args.backend, run.camera)
     return {
         "scripted oracle": evaluate_sequence(
             config, plan, None, *common, max_worker_steps=300, retries=args.retries, progress="scripted oracle"
@@ -314,15 +347,15 @@ def _write_curves(hierarchical: list[LoadedRun], out: Path) -> None:
     reward_curves(curves, out / "fig4_rewards.png", "worker reward per sub-task")
 
 
-def _write_episode_media(trainer: Any, row: dict[str, Any], args: argparse.Namespace, out: Path) -> None:
+def _write_episode_media(run: LoadedRun, row: dict[str, Any], args: argparse.Namespace, out: Path) -> None:
     """Film strip (Fig. 5) and GIF of the first successful and the first failed evaluation episode,
-    re-run with the same seed (the learned workers act greedily, so the episode repeats exactly)."""
+    re-run with the same seed (the learned workers act greedily, so the episode repeats exactly),
+    filmed with the camera the run was evaluated with (PyBullet's own for ``native``)."""
     from flatland_tools.agents.evaluate import LearnedWorker, evaluate_sequence
-    from flatland_tools.render import SchematicRenderer
+    from flatland_tools.demo import frame_source
     from flatland_tools.report.media import film_strip, write_animation, write_png
-    from flatland_tools.spec import resolve_scene
 
-    renderer = SchematicRenderer(resolve_scene(trainer.config.scene))
+    trainer = run.trainer
     for kind, wanted in (("success", True), ("failure", False)):
         seeds = [e["seed"] for e in row["per_episode"] if e["success"] == wanted]
         if not seeds:
@@ -330,13 +363,14 @@ def _write_episode_media(trainer: Any, row: dict[str, Any], args: argparse.Names
         frames: list[np.ndarray] = []
 
         def factory(env: Any, episode: int, frames: list[np.ndarray] = frames) -> Any:
-            frames.append(renderer.render(env.world.body_poses()))
-            return lambda: frames.append(renderer.render(env.world.body_poses()))
+            grab = frame_source(env, run.camera)
+            frames.append(grab())
+            return lambda: frames.append(grab())
 
         worker = LearnedWorker(trainer.workers, trainer.config.frame_stack, trainer.worker_key)
         sequence = trainer.sequence()
         evaluate_sequence(
-            trainer.config, sequence, worker, 1, seeds[0], args.backend, args.camera, factory, retries=args.retries
+            trainer.config, sequence, worker, 1, seeds[0], args.backend, run.camera, factory, retries=args.retries
         )
         write_png(film_strip(frames, count=8, columns=4), out / f"fig5_{kind}_strip.png")
         write_animation(frames[::2], out / f"episode_{kind}.gif", fps=10)
