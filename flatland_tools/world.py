@@ -281,10 +281,11 @@ class World:
     def _refresh(self) -> None:
         self._poses = self.backend.body_poses()
         rows = self._poses[self._site_body_rows]
-        offsets, angles = self._site_offsets, rows[:, 2]
-        magnets = np.empty((len(offsets), 2))
-        np.add(rows[:, 0], offsets * np.cos(angles), out=magnets[:, 0])
-        np.add(rows[:, 1], offsets * np.sin(angles), out=magnets[:, 1])
+        magnets = np.empty((len(rows), 2))  # body position + offset * (cos, sin) of the body's angle
+        np.cos(rows[:, 2], out=magnets[:, 0])
+        np.sin(rows[:, 2], out=magnets[:, 1])
+        magnets *= self._site_offsets[:, None]
+        magnets += rows[:, :2]
         self._magnet_pos = magnets
         self._connections = self.backend.connections()
 
@@ -306,7 +307,8 @@ class World:
 
     def salient_positions(self) -> np.ndarray:
         """(n_salient, 2): magnets then the target centre."""
-        return np.vstack([self._magnet_pos, self._poses[self._target_row, :2]])
+        row = self._target_row
+        return np.concatenate((self._magnet_pos, self._poses[row : row + 1, :2]))
 
     def salient_position(self, name: str) -> np.ndarray:
         if name == "target":
@@ -315,8 +317,7 @@ class World:
 
     def proprio(self) -> np.ndarray:
         """Joint angles then joint velocities, shape (2 * n_joints,), float32."""
-        angles, rates = self.backend.joint_states()
-        return np.concatenate([angles, rates]).astype(np.float32)
+        return np.concatenate(self.backend.joint_states(), dtype=np.float32)
 
     def connections(self) -> tuple[Pair, ...]:
         return self._connections

@@ -159,6 +159,12 @@ def relative_pose(pose_a: np.ndarray, pose_b: np.ndarray) -> tuple[float, float,
 
 def check_commands(commands: Any, size: int) -> np.ndarray:
     """Validate joint commands: shape (size,), real (not bool), finite; returns float64 clipped to [-1, 1]."""
+    if type(commands) is np.ndarray and commands.shape == (size,) and commands.dtype.kind == "f":
+        # the common case (a policy's float array) in three numpy calls; a NaN, an inf or a sum that
+        # overflows falls through to the full check, which decides
+        arr = commands.astype(np.float64)
+        if math.isfinite(arr.sum()):
+            return np.minimum(np.maximum(arr, -1.0), 1.0, out=arr)
     arr = np.asarray(commands)
     if arr.dtype.kind not in "iuf":  # booleans are not commands: True would silently mean 1.0
         raise TypeError(f"joint commands must be real numbers (not booleans or strings), got dtype {arr.dtype}")

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import pymunk
 import pymunk.batch
+from pymunk._chipmunk import ffi as _ffi
 from pymunk._chipmunk import lib as _cp
 
 from flatland_tools.backends.base import (
@@ -104,22 +105,28 @@ class PymunkBackend:
         self._dt = spec.physics.control_dt / self.options.substeps
         index = layout.body_index(spec)
         links = [index[f"{arm.name}.link{i}"] for arm in spec.arms for i in range(3)]
-        self._link_rows = np.array(links, dtype=int)
-        # parent of each link; the shoulder's parent is the static world (a zero row appended below)
+        # flat indices into `_read`'s rows of (angle, x, y, vx, vy, omega): joint angle = child's angle
+        # minus its parent's, joint rate = child's omega minus its parent's; the parent of a shoulder
+        # is the static world (the zero row appended after the bodies)
         n_bodies = len(layout.bodies(spec))
-        self._parent_rows = np.array([n_bodies if i % 3 == 0 else links[i - 1] for i in range(len(links))], dtype=int)
-        # joint j = link j minus its parent: one matrix product gives every joint's angle and rate
-        self._joint_map = np.zeros((len(links), n_bodies + 1))
-        self._joint_map[np.arange(len(links)), self._link_rows] = 1.0
-        self._joint_map[np.arange(len(links)), self._parent_rows] -= 1.0
+        parents = [n_bodies if i % 3 == 0 else links[i - 1] for i in range(len(links))]
+        self._joint_child = np.array([6 * r for r in links] + [6 * r + 5 for r in links])
+        self._joint_parent = np.array([6 * r for r in parents] + [6 * r + 5 for r in parents])
+        self._pose_index = np.array([[6 * r + 1, 6 * r + 2, 6 * r] for r in range(n_bodies)])
         self._max_speed = np.repeat([arm.max_speed for arm in spec.arms], 3)
-        self._batch = pymunk.batch.Buffer()
-        self._batch_fields = (
+        fields = (
             pymunk.batch.BodyFields.ANGLE
             | pymunk.batch.BodyFields.POSITION
             | pymunk.batch.BodyFields.VELOCITY
             | pymunk.batch.BodyFields.ANGULAR_VELOCITY
         )
+        self._batch = pymunk.batch.Buffer()
+        self._batch_floats, self._batch_ints = self._batch._float_arr, self._batch._int_arr
+        self._batch_data = _ffi.new("pmBatchedData *")
+        self._batch_data.fields = fields.value
+        self._batch_data.floatArray = self._batch._float_arr
+        self._batch_data.intArray = self._batch._int_arr
+        self._batch_iterator = _ffi.addressof(_cp, "pmSpaceBodyGetIteratorFuncBatched")
         self._closed = False
         self.set_state(initial_state(spec, None))
 
@@ -269,35 +276,27 @@ class PymunkBackend:
         """Cache every body's (angle, x, y, vx, vy, omega) in one batched call, plus a zero row, and
         the poses as (x, y, angle) rows. Each read makes new arrays: earlier reads stay as they were.
 
-        Chipmunk lists the dynamic bodies in the order they were added, then the static body.
+        Chipmunk lists the dynamic bodies in the order they were added, then the static body. This is
+        `pymunk.batch.get_space_bodies` with its per-call setup done once in `_build`.
         """
-        self._batch.clear()
-        pymunk.batch.get_space_bodies(self._space, self._batch_fields, self._batch)
-        raw = np.frombuffer(self._batch.float_buf(), dtype=np.float64).reshape(-1, 6)
-        n = len(self._bodies)
-        self._raw = np.zeros((n + 1, 6))
-        self._raw[:n] = raw[:n]
-        self._poses = self._raw[:-1, [1, 2, 0]]
+        floats = self._batch_floats
+        floats.num = self._batch_ints.num = 0
+        _cp.cpSpaceEachBody(self._space._space, self._batch_iterator, self._batch_data)
+        n = 6 * len(self._bodies)
+        raw = np.empty(n + 6)
+        raw[:n] = np.frombuffer(_ffi.buffer(floats.arr, 8 * n), dtype=np.float64)
+        raw[n:] = 0.0
+        self._raw = raw
+        self._poses = raw.take(self._pose_index)
 
     # -- control --------------------------------------------------------------------------------
 
     def apply_action(self, commands: np.ndarray) -> None:
-        cmd = self._fast_commands(commands)
-        if cmd is None:
-            cmd = check_commands(commands, self._n_joints)
+        cmd = check_commands(commands, self._n_joints)
         self._commands = cmd
         set_rate = _cp.cpSimpleMotorSetRate  # what `SimpleMotor.rate = ...` calls, without the wrapper
         for motor, rate in zip(self._motor_ptrs, (-cmd * self._max_speed).tolist(), strict=True):
             set_rate(motor, rate)  # Chipmunk drives b.w - a.w to -rate
-
-    def _fast_commands(self, commands: object) -> np.ndarray | None:
-        """`check_commands` for the common case (a finite float64 array of the right shape) in two
-        numpy calls; None for anything else, which the full check handles."""
-        if type(commands) is not np.ndarray or commands.dtype != np.float64 or commands.shape != (self._n_joints,):
-            return None
-        if not math.isfinite(commands.sum()):  # NaN or inf (or a finite overflow: the full check decides)
-            return None
-        return np.minimum(np.maximum(commands, -1.0), 1.0)
 
     def step(self) -> None:
         """Advance one control step: ``substeps`` calls of Chipmunk's ``cpSpaceStep``.
@@ -324,11 +323,12 @@ class PymunkBackend:
         return self._poses
 
     def body_velocities(self) -> np.ndarray:
-        return self._raw[:-1, 3:6].copy()
+        return self._raw.reshape(-1, 6)[:-1, 3:6].copy()
 
     def joint_states(self) -> tuple[np.ndarray, np.ndarray]:
-        angles, rates = (self._joint_map @ self._raw[:, (0, 5)]).T  # child - parent, exactly; new arrays
-        return angles, rates
+        raw = self._raw  # flat rows of (angle, x, y, vx, vy, omega); the parent of a shoulder is the zero row
+        joints = raw.take(self._joint_child) - raw.take(self._joint_parent)
+        return joints[: self._n_joints], joints[self._n_joints :]
 
     def magnet_contacts(self) -> set[Pair]:
         return self._touched | self._touching

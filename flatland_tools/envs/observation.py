@@ -57,8 +57,8 @@ class Observer:
     def observe(self) -> dict[str, np.ndarray]:
         w = self.world
         if self.inputs == "state":
-            state = np.concatenate([w.proprio(), w.salient_positions().ravel(), w.connection_status()])
-            return {"state": state.astype(np.float32)}
+            parts = (w.proprio(), w.salient_positions().ravel(), w.connection_status())
+            return {"state": np.concatenate(parts, dtype=np.float32)}
         obs = {"image": self.image()}
         if self.inputs == "vision+proprio":
             obs["proprio"] = w.proprio()

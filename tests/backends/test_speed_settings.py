@@ -117,12 +117,20 @@ def test_options_are_validated(bad: dict) -> None:
         make_backend("pymunk", SPEC, **bad)
 
 
-def test_the_fast_command_check_equals_the_full_one() -> None:
-    """`apply_action`'s float64 fast path clips like `check_commands` and still rejects NaN and inf."""
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning", "ignore:invalid value:RuntimeWarning")
+@pytest.mark.parametrize("dtype", [np.float64, np.float32, np.float16])
+def test_the_fast_command_check_equals_the_full_one(dtype: type) -> None:
+    """`check_commands`' fast path (a float array of the right shape) clips like the full check,
+    leaves the caller's array as it was, and still rejects NaN and inf."""
     backend = make_backend("pymunk", SPEC)
-    for cmd in (np.array([3.0, -2.0, 0.5, -0.5, 1.0, -1.0]), np.array([1e308, 1e308, 0, 0, 0, 0])):
+    big = np.finfo(dtype).max
+    for cmd in (np.array([3.0, -2.0, 0.5, -0.5, 1.0, -1.0], dtype), np.array([big, big, 0, 0, 0, 0], dtype)):
+        given = cmd.copy()
         backend.apply_action(cmd)
-        assert np.array_equal(backend.get_state().commands, np.clip(cmd, -1.0, 1.0))
-    for bad in (np.array([np.nan, 0, 0, 0, 0, 0]), np.array([np.inf, -np.inf, 0, 0, 0, 0])):
+        assert np.array_equal(backend.get_state().commands, np.clip(cmd.astype(np.float64), -1.0, 1.0))
+        assert np.array_equal(cmd, given)
+    for bad in (np.array([np.nan, 0, 0, 0, 0, 0], dtype), np.array([np.inf, -np.inf, 0, 0, 0, 0], dtype)):
         with pytest.raises(ValueError):
             backend.apply_action(bad)
+    with pytest.raises(ValueError, match="shape"):
+        backend.apply_action(np.zeros(5, dtype))
