@@ -23,6 +23,7 @@ from flatland_tools.agents.evaluate import EvalResult
 from flatland_tools.agents.hrl import HRLConfig, StateKeyPolicy, act_greedy
 from flatland_tools.agents.networks import MLPActorCritic, WorkerNet
 from flatland_tools.agents.ppo import PPOConfig, evaluate_policy, make_vec_env, train_ppo
+from flatland_tools.agents.workers import EndOnPhysicsError
 from flatland_tools.envs import FrameStackImage, ToolEnv
 from flatland_tools.spec.layout_ranges import TEST
 
@@ -36,7 +37,8 @@ RUN_ONLY_KEYS = ("baseline", "init_from", "resumed_with", "scene_sha256")
 def make_tool_env(
     config: HRLConfig, max_steps: int = 4000, backend: str | None = None, camera: str | None = None
 ) -> Any:
-    """`ToolEnv` for `config` (+ frame stack for images); `backend` overrides the config's."""
+    """`ToolEnv` for `config` (+ frame stack for images); `backend` overrides the config's. A blown-up
+    episode ends as a failure (`EndOnPhysicsError`), in training and evaluation alike."""
     env = ToolEnv(
         scene=config.scene,
         backend=backend or config.backend,
@@ -44,6 +46,7 @@ def make_tool_env(
         camera=camera or config.image_camera(),
         max_steps=max_steps,
     )
+    env = EndOnPhysicsError(env)
     return FrameStackImage(env, config.frame_stack) if config.inputs != "state" else env
 
 
