@@ -334,7 +334,7 @@ def _finite(name: str, value: float, nonnegative: bool = False, positive: bool =
 _PPO_8_ENVS = {"num_envs": 8, "num_steps": 128, "minibatch_size": 256, "update_epochs": 4, "anneal_lr": False}
 _PIPELINE_DISCOVERY = {
     # discovery settings shared by the quick and paper profiles: deeper manager episodes, more chunks for a
-    # worker that improves, restarts from known nodes, a drag worker per node (history: docs/experiments.md)
+    # worker that improves, restarts from known nodes, a drag worker per node
     "max_chunks": 8,
     "max_depth": 8,
     "restart_from_known": 0.8,

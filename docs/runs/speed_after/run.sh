@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# issue 19: the state pipeline per seed after fe8207c, one seed after the other (as the sweep benchmark's sequential phase at 62a6f3d)
+# issue 19: the state pipeline per seed after 98df61b, one seed after the other (as the sweep benchmark's sequential phase at 62a6f3d)
 cd /work/main
 export SDL_VIDEODRIVER=dummy
 for s in 1 3; do
