@@ -37,6 +37,7 @@ def run_row(run_dir: Path) -> dict[str, Any]:
         "sequence": evaluation.get("sequence"),
         "way_home_found": finished.get("discover", {}).get("way_home_found"),
         "decisions": finished.get("discover", {}).get("decisions"),
+        "discover_env_steps": finished.get("discover", {}).get("env_steps"),
         "teacher_validation": finished.get("practice", {}).get("validation"),
         "polish_validation": finished.get("polish", {}).get("validation"),
         "student_validation": finished.get("distill", {}).get("validation"),
@@ -48,11 +49,11 @@ def run_row(run_dir: Path) -> dict[str, Any]:
     }
 
 
-def _pct(x: float | None) -> str:
+def percent(x: float | None) -> str:
     return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * x:.0f}%"
 
 
-def _mean_std(values: Sequence[float | None]) -> str:
+def mean_std(values: Sequence[float | None]) -> str:
     """``mean ± std`` (population std) over every value; a missing value (a run that did not get
     that far) counts as 0% so that no seed drops out."""
     xs = [0.0 if v is None else float(v) for v in values]
@@ -71,9 +72,9 @@ def seed_table(rows: Sequence[dict[str, Any]]) -> str:
     for seed in sorted(by_seed):
         runs_of = by_seed[seed]
         first = runs_of[modes[0]] if modes[0] in runs_of else next(iter(runs_of.values()))
-        cells = [str(seed), *(_pct(runs_of[m]["test_success"]) if m in runs_of else "—" for m in modes)]
-        cells.append(_pct(first["greedy_test_success"]))
-        cells.append(_pct(first["teacher_validation"]))
+        cells = [str(seed), *(percent(runs_of[m]["test_success"]) if m in runs_of else "—" for m in modes)]
+        cells.append(percent(first["greedy_test_success"]))
+        cells.append(percent(first["teacher_validation"]))
         minutes = [f"{first['state_wall_s'] / 60:.0f}"] + [
             f"{runs_of[m]['pixel_wall_s'] / 60:.0f}" for m in modes if m in runs_of
         ]
@@ -82,8 +83,8 @@ def seed_table(rows: Sequence[dict[str, Any]]) -> str:
         lines.append("| " + " | ".join(cells) + " |")
     means = ["**mean ± std**"]
     for mode in modes:
-        means.append(_mean_std([by_seed[s].get(mode, {}).get("test_success") for s in sorted(by_seed)]))
-    means.append(_mean_std([by_seed[s].get(modes[0], {}).get("greedy_test_success") for s in sorted(by_seed)]))
+        means.append(mean_std([by_seed[s].get(mode, {}).get("test_success") for s in sorted(by_seed)]))
+    means.append(mean_std([by_seed[s].get(modes[0], {}).get("greedy_test_success") for s in sorted(by_seed)]))
     means += ["", "", ""]
     lines.append("| " + " | ".join(means) + " |")
     return "\n".join(lines) + "\n"
