@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from flatland_tools import runs
-from flatland_tools.report.seeds import mean_std, percent, run_row
+from flatland_tools.report.seeds import mean_std, percent, print_table, run_row
 
 ARMS = ("base", "no_masks", "greedy_plan", "no_tool_approach", "no_progress_bonus")
 """The arms in table order (`configs/ablations/<arm>.json`; ``base`` is the profile itself)."""
@@ -78,13 +78,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("runs_dir", type=Path, metavar="RUNS_DIR")
     p.add_argument("--out", type=Path, default=None, help="also write the table to this markdown file")
     args = p.parse_args(argv)
-    try:
-        table = ablation_table(ablation_rows(args.runs_dir))
-    except (OSError, runs.RunDirError, KeyError, TypeError) as exc:
-        raise SystemExit(f"error: {exc}") from None
-    print(table)
-    if args.out is not None:
-        runs.atomic_write_bytes(args.out, table.encode())
+    print_table(lambda: ablation_table(ablation_rows(args.runs_dir)), args.out)
 
 
 if __name__ == "__main__":

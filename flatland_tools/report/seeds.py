@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -95,13 +95,19 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("run_dirs", nargs="+", type=Path, metavar="RUN_DIR")
     p.add_argument("--out", type=Path, default=None, help="also write the table to this markdown file")
     args = p.parse_args(argv)
+    print_table(lambda: seed_table([run_row(d) for d in args.run_dirs]), args.out)
+
+
+def print_table(build: Callable[[], str], out: Path | None) -> None:
+    """Print the markdown table that `build()` makes from run records and, with `out`, write it there
+    (atomically); a missing or malformed record exits with a one-line error instead of a traceback."""
     try:
-        table = seed_table([run_row(d) for d in args.run_dirs])
-    except (runs.RunDirError, KeyError, TypeError) as exc:
+        table = build()
+    except (OSError, runs.RunDirError, KeyError, TypeError) as exc:
         raise SystemExit(f"error: {exc}") from None
     print(table)
-    if args.out is not None:
-        runs.atomic_write_bytes(args.out, table.encode())
+    if out is not None:
+        runs.atomic_write_bytes(out, table.encode())
 
 
 if __name__ == "__main__":
