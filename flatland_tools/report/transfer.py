@@ -7,7 +7,8 @@ in plan order, then the mean ± std and what the condition cost on the target ba
 A SOURCE is either a ``flatland-train`` run directory (its own ``eval.json`` on the test layouts;
 its env steps and wall-clock, all stages, from ``stage.json``) or a ``flatland-eval --out`` folder
 (every per-run column of its ``tables.json``, named ``NAME-sSEED (INPUTS)``; nothing trained, so 0
-env steps and 0 minutes). A seed without a result counts as 0% in the mean (shown "—").
+env steps and 0 minutes). A run that did not finish counts as 0% in the mean; a seed not run at
+all (shown "—") is left out of it, and the mean says how many seeds it covers.
 """
 
 from __future__ import annotations
@@ -78,8 +79,9 @@ def _cell(agent: dict[str, Any] | None) -> str:
 
 
 def transfer_table(rows: Sequence[tuple[str, Sequence[dict[str, Any]]]]) -> str:
-    """Markdown: per (label, inputs), each seed's ``overall (sub-task %s)``, mean ± std, and the
-    mean env steps and minutes on the target backend."""
+    """Markdown: per (label, inputs), each seed's ``overall (sub-task %s)``, mean ± std over the
+    seeds it has (unfinished runs as 0%), and the mean env steps and minutes of its finished runs on
+    the target backend."""
     seeds = sorted({a["seed"] for _, agents in rows for a in agents})
     head = ["condition", "inputs", *(f"seed {s}" for s in seeds), "mean ± std", "env steps (3D)", "minutes (3D)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -87,9 +89,12 @@ def transfer_table(rows: Sequence[tuple[str, Sequence[dict[str, Any]]]]) -> str:
         for inputs in dict.fromkeys(a["inputs"] for a in agents):
             of_seed = {a["seed"]: a for a in agents if a["inputs"] == inputs}
             cells = [label, inputs, *(_cell(of_seed.get(s)) for s in seeds)]
-            cells.append(mean_std([of_seed.get(s, {}).get("success") for s in seeds]))
-            cells.append(f"{np.mean([a['env_steps'] for a in of_seed.values()]) / 1e6:.2f}M")
-            cells.append(f"{np.mean([a['wall_s'] for a in of_seed.values()]) / 60:.0f}")
+            cells.append(mean_std([a["success"] for a in of_seed.values()]))
+            if len(of_seed) < len(seeds):
+                cells[-1] += f" ({len(of_seed)} of {len(seeds)} seeds)"
+            costs = [a for a in of_seed.values() if a["finished"]] or list(of_seed.values())
+            cells.append(f"{np.mean([a['env_steps'] for a in costs]) / 1e6:.2f}M")
+            cells.append(f"{np.mean([a['wall_s'] for a in costs]) / 60:.0f}")
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

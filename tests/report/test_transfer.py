@@ -41,12 +41,14 @@ def _eval_folder(root: Path) -> Path:
 def test_rows_from_both_kinds_of_source(tmp_path: Path) -> None:
     zero = source_rows(_eval_folder(tmp_path))
     tuned = source_rows(_run(tmp_path, "vp-s2", 2, 0.8, [1.0, 0.8])) + source_rows(_run(tmp_path, "vp-s3", 3, None, []))
-    lines = transfer_table([("zero-shot", zero), ("fine-tuned", tuned)]).splitlines()
+    lines = transfer_table([("zero-shot", zero), ("fine-tuned", tuned), ("one seed", zero[:1])]).splitlines()
     assert lines[0] == "| condition | inputs | seed 2 | seed 3 | mean ± std | env steps (3D) | minutes (3D) |"
     # (10 + 30) / 2 = 20 ± 10; nothing trained on the target backend
     assert lines[2] == "| zero-shot | vision+proprio | 10% (90/50/—) | 30% (100/30) | 20.0 ± 10.0% | 0.00M | 0 |"
     # seed 3 did not finish: counted 0 -> 40 ± 40; env steps 0.4M, 50 minutes each
     assert lines[3] == "| fine-tuned | vision+proprio | 80% (100/80) | not finished | 40.0 ± 40.0% | 0.40M | 50 |"
+    # a seed not run at all is left out of the mean, which says so
+    assert lines[4] == "| one seed | vision+proprio | 10% (90/50/—) | — | 10.0 ± 0.0% (1 of 2 seeds) | 0.00M | 0 |"
 
 
 def test_a_source_that_is_neither_kind_is_a_one_line_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
