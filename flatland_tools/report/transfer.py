@@ -24,7 +24,7 @@ import numpy as np
 from flatland_tools import runs
 from flatland_tools.report.seeds import mean_std, percent, print_table, run_row
 
-_EVAL_COLUMN = re.compile(r"^(?P<name>\S+)-s(?P<seed>\d+) \((?P<inputs>[a-z+]+)\)$")
+_EVAL_COLUMN = re.compile(r"^\S+-s(?P<seed>\d+) \((?P<inputs>[a-z+]+)\)$")
 
 
 def _result(evaluation: dict[str, Any]) -> dict[str, Any]:

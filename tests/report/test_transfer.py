@@ -51,6 +51,6 @@ def test_rows_from_both_kinds_of_source(tmp_path: Path) -> None:
     assert lines[4] == "| one seed | vision+proprio | 10% (90/50/—) | — | 10.0 ± 0.0% (1 of 2 seeds) | 0.00M | 0 |"
 
 
-def test_a_source_that_is_neither_kind_is_a_one_line_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_a_source_that_is_neither_kind_is_a_one_line_error(tmp_path: Path) -> None:
     with pytest.raises(SystemExit, match="neither a flatland-train run"):
         main(["--row", "zero-shot", str(tmp_path)])
