@@ -6,9 +6,10 @@ Stages (`stages_for`):
 1. ``discover``: the manager's decisions, training the hierarchy's workers (state inputs unless
    ``pipeline.teacher_inputs="same"``), until a first way home is found, the decision cap
    (``iterations``) or the env-step budget (``pipeline.budget_steps``).
-2. ``polish``: chained polish rounds along the plan. Every ``validate_every`` rounds the best ways
-   home are run on validation layouts; the best measured state of the run is kept (checkpoint
-   ``best.pt``) and restored when the phase ends (early at ``target_success``).
+2. ``polish``: chained polish rounds along the plan, each checkpointed. Every ``validate_every``
+   rounds, and at the last (the round cap or the env-step budget), the best ways home are run on
+   validation layouts; the best measured state of the run is kept (checkpoint ``best.pt``) and
+   restored when the phase ends (early at ``target_success``).
 3. ``practice``: the same with practice (every worker along the plan trains each round); what it
    gives is kept only where validation improves on polish's best, so practice that hurts is undone.
 4. ``distill`` (pixel runs with a state teacher): DAgger stages into the run's pixel inputs; a stage
@@ -192,8 +193,9 @@ class Pipeline:
         return self._phase("practice", trainer, trainer.config.pipeline.practice_rounds, practice=True)
 
     def _phase(self, stage: str, trainer: HRLTrainer, max_rounds: int, practice: bool) -> HRLTrainer:
-        """Polish rounds (with or without practice) in blocks of ``validate_every``, keeping the best
-        validated state in ``best.pt``; ends at `max_rounds`, the budget, or ``target_success``."""
+        """Polish rounds (with or without practice), validated every ``validate_every`` rounds and at
+        the last, keeping the best validated state in ``best.pt``; ends at `max_rounds`, the budget
+        (checked after every round), or ``target_success``."""
         p = trainer.config.pipeline
         phase = self.stage_log.phase
         if not phase:
@@ -211,15 +213,17 @@ class Pipeline:
             and trainer.env_steps < p.budget_steps
             and phase["best"] < p.target_success
         ):
-            block = min(p.validate_every, max_rounds - phase["rounds"])
-            trainer.polish(block, self.record, practice=practice)
-            phase["rounds"] += block
-            score, plan = validate(trainer, p.validation_episodes, p.ways_validated)
-            trainer.chosen_plan = plan
-            phase["validations"].append([phase["rounds"], score])
-            if score > phase["best"]:
-                phase.update({"best": score, "best_round": phase["rounds"]})
-                self.save(trainer, BEST)
+            # one round at a time, saved, so that --resume repeats at most the round interrupted
+            trainer.polish(1, self.record, practice=practice)
+            phase["rounds"] += 1
+            ends = phase["rounds"] >= max_rounds or trainer.env_steps >= p.budget_steps
+            if phase["rounds"] % p.validate_every == 0 or ends:
+                score, plan = validate(trainer, p.validation_episodes, p.ways_validated)
+                trainer.chosen_plan = plan
+                phase["validations"].append([phase["rounds"], score])
+                if score > phase["best"]:
+                    phase.update({"best": score, "best_round": phase["rounds"]})
+                    self.save(trainer, BEST)
             self.save(trainer)
         steps_used = trainer.env_steps
         trainer = self.load(BEST)

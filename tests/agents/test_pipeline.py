@@ -39,8 +39,8 @@ def _first_weight(trainer: HRLTrainer) -> float:
 
 
 def _scripted_phase(monkeypatch: pytest.MonkeyPatch, trainer: HRLTrainer, scores: list[float]) -> list[str]:
-    """Polish adds 1 to a worker's first weight per block; validation returns `scores` in turn and
-    records which layout range it was asked for."""
+    """Polish adds 1 to a worker's first weight and 100 env steps per round; validation returns
+    `scores` in turn and records which layout range it was asked for."""
     plan = ("a -> b", "target -> goal")
     asked: list[str] = []
     scores_left = iter(scores)
@@ -48,8 +48,8 @@ def _scripted_phase(monkeypatch: pytest.MonkeyPatch, trainer: HRLTrainer, scores
     def polish(rounds: int, callback: Any = None, practice: bool = False) -> list[float]:
         worker = next(iter(trainer.workers.values()))
         with torch.no_grad():
-            next(worker.net.parameters()).flatten()[0] += 1.0
-        trainer.env_steps += 100
+            next(worker.net.parameters()).flatten()[0] += float(rounds)
+        trainer.env_steps += 100 * rounds
         return [0.0] * rounds
 
     def validate(t: HRLTrainer, episodes: int, ways: int) -> tuple[float, tuple[str, ...]]:
@@ -86,8 +86,8 @@ def test_a_phase_keeps_the_best_validated_state_and_undoes_the_rest(
     run, trainer, asked, start = _phase(tmp_path, monkeypatch, "polish", fields, [0.2, 0.6, 0.4, 0.5])
     kept = run._polish(trainer)
     assert asked == ["validation"] * 4  # the start, then after each block of 2 rounds
-    assert _first_weight(kept) == pytest.approx(start + 1.0)  # the state validated at 0.6
-    assert kept.env_steps == trainer.env_steps == 300  # the undone blocks' steps still count
+    assert _first_weight(kept) == pytest.approx(start + 2.0)  # the state validated at 0.6
+    assert kept.env_steps == trainer.env_steps == 600  # the undone rounds' steps still count
     summary = pipe.StageLog.read(tmp_path).finished["polish"]
     assert summary["validation"] == 0.6 and summary["kept_round"] == 2 and summary["rounds"] == 6
     assert summary["validations"] == [[0, 0.2], [2, 0.6], [4, 0.4], [6, 0.5]]
@@ -103,6 +103,45 @@ def test_a_phase_ends_early_at_the_target_and_practice_starts_from_polish_best(
     summary = pipe.StageLog.read(tmp_path).finished["practice"]
     assert len(asked) == 2  # no validation of the start: polish's best is where practice starts
     assert summary["validations"] == [[0, 0.3], [2, 0.5], [4, 0.97]] and summary["rounds"] == 4
+
+
+def test_a_phase_stops_at_the_budget_after_the_round_that_reaches_it_and_validates_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    fields = {"polish_rounds": 40, "validate_every": 3, "budget_steps": 450}
+    run, trainer, asked, _ = _phase(tmp_path, monkeypatch, "polish", fields, [0.1, 0.2, 0.3])
+    run._polish(trainer)
+    summary = pipe.StageLog.read(tmp_path).finished["polish"]
+    assert summary["rounds"] == 5 and trainer.env_steps == 500  # at most one round past the budget
+    assert summary["validations"] == [[0, 0.1], [3, 0.2], [5, 0.3]] and len(asked) == 3
+
+
+def test_an_interrupted_phase_resumes_at_the_round_it_stopped_in(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    fields = {"polish_rounds": 4, "validate_every": 2}
+    run, trainer, _, start = _phase(tmp_path, monkeypatch, "polish", fields, [0.2, 0.5, 0.4])
+    scripted, calls = trainer.polish, []
+
+    def polish_then_stop(rounds: int, callback: Any = None, practice: bool = False) -> list[float]:
+        calls.append(rounds)
+        if len(calls) == 4:  # Ctrl-C in the second block's second round
+            raise KeyboardInterrupt
+        return scripted(rounds, callback, practice)
+
+    monkeypatch.setattr(trainer, "polish", polish_then_stop)
+    with pytest.raises(KeyboardInterrupt):
+        run._polish(trainer)
+    log = pipe.StageLog.read(tmp_path)
+    assert log.stage == "polish" and log.phase["rounds"] == 3 and log.phase["validations"] == [[0, 0.2], [2, 0.5]]
+    resumed = pipe.Pipeline(tmp_path, run.config, record=lambda m: None, log=lambda s: None)
+    again = resumed.load()
+    assert _first_weight(again) == pytest.approx(start + 3.0)  # three rounds done, none lost
+    _scripted_phase(monkeypatch, again, [0.4])
+    kept = resumed._polish(again)
+    summary = pipe.StageLog.read(tmp_path).finished["polish"]
+    assert summary["rounds"] == 4 and summary["validations"] == [[0, 0.2], [2, 0.5], [4, 0.4]]
+    assert _first_weight(kept) == pytest.approx(start + 2.0) and summary["kept_round"] == 2
 
 
 def test_practice_that_validates_worse_is_undone(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
