@@ -74,7 +74,8 @@ def source_rows(source: Path) -> list[dict[str, Any]]:
 def _cell(agent: dict[str, Any] | None) -> str:
     if agent is None or agent["success"] is None:
         return "—" if agent is None or agent["finished"] else "not finished"
-    parts = "/".join("—" if np.isnan(x) else f"{100 * x:.0f}" for x in agent["subtasks"])
+    # a sub-task no episode reached: NaN in a run's eval.json, null in flatland-eval's tables.json
+    parts = "/".join("—" if x is None or np.isnan(x) else f"{100 * x:.0f}" for x in agent["subtasks"])
     return f"{percent(agent['success'])} ({parts})" if parts else percent(agent["success"])
 
 

@@ -31,6 +31,7 @@ def _eval_folder(root: Path) -> Path:
     columns = {
         "vp-s2 (vision+proprio)": {"overall_success": 0.1, "subtask_success": [0.9, 0.5, float("nan")]},
         "vp-s3 (vision+proprio)": {"overall_success": 0.3, "subtask_success": [1.0, 0.3]},
+        "v-s2 (vision)": {"overall_success": 0.0, "subtask_success": [0.0, None]},  # as flatland-eval writes it
         "ours, vision+proprio (2 seeds)": {"overall_success": 0.2},  # an aggregate column: skipped
         "oracle": {"overall_success": 0.96},
     }
@@ -46,9 +47,11 @@ def test_rows_from_both_kinds_of_source(tmp_path: Path) -> None:
     # (10 + 30) / 2 = 20 ± 10; nothing trained on the target backend
     assert lines[2] == "| zero-shot | vision+proprio | 10% (90/50/—) | 30% (100/30) | 20.0 ± 10.0% | 0.00M | 0 |"
     # seed 3 did not finish: counted 0 -> 40 ± 40; env steps 0.4M, 50 minutes each
-    assert lines[3] == "| fine-tuned | vision+proprio | 80% (100/80) | not finished | 40.0 ± 40.0% | 0.40M | 50 |"
+    # a sub-task that no episode reached reads "—", whether NaN (eval.json) or null (tables.json)
+    assert lines[3] == "| zero-shot | vision | 0% (0/—) | — | 0.0 ± 0.0% (1 of 2 seeds) | 0.00M | 0 |"
+    assert lines[4] == "| fine-tuned | vision+proprio | 80% (100/80) | not finished | 40.0 ± 40.0% | 0.40M | 50 |"
     # a seed not run at all is left out of the mean, which says so
-    assert lines[4] == "| one seed | vision+proprio | 10% (90/50/—) | — | 10.0 ± 0.0% (1 of 2 seeds) | 0.00M | 0 |"
+    assert lines[5] == "| one seed | vision+proprio | 10% (90/50/—) | — | 10.0 ± 0.0% (1 of 2 seeds) | 0.00M | 0 |"
 
 
 def test_a_source_that_is_neither_kind_is_a_one_line_error(tmp_path: Path) -> None:
