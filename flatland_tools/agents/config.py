@@ -33,7 +33,8 @@ class PipelineConfig:
     this run reuses instead of training its own: its discover, polish and practice stages (and
     their wall-clock) are taken over, and this run starts at distillation. Empty: train one."""
     budget_steps: int = 5_000_000
-    """Env steps the hierarchy's stages (discovery, polish, practice) may use in all."""
+    """Env steps the hierarchy's stages (discovery, polish, practice) may use in all; checked after
+    every decision and every polish round, so one of those may pass it."""
     discover_steps: int = 3_000_000
     """Env steps discovery may use at most (the rest of `budget_steps` is polish's and practice's)."""
     stop_at_way_home: bool = True
