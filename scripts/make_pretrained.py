@@ -160,7 +160,7 @@ buffer or start-state pools. `torch.load(path, weights_only=True)` reads it;
 
 ## Where the shipped file came from
 
-- run: `{src["run"]}`, checkpoint `{src["checkpoint"]}` (stage `{src.get("stage")}`)
+- checkpoint `{src["checkpoint"]}` of its run (stage `{src.get("stage")}`)
 - scene `{src["scene"]}`, backend `{src["backend"]}`, seed {src["seed"]}, {src["env_steps"]:,} env steps
 - sequence: {" | ".join(f"`{label}`" for label in state["sequence"])}
 - success of the run's agent: {test_text}; validation {src.get("validation_success")}
