@@ -58,12 +58,9 @@ class PipelineConfig:
     """DAgger rounds per stage and macro-step."""
     distill_steps: int = 2048
     """Student-driven env steps labelled per round and macro-step."""
-    distill_epochs: int = 2
+    distill_epochs: int = 6
     """Training after each DAgger round, in units of one round's labels (samples drawn from all kept data)."""
-    distill_shift: int = 0
-    """Random-shift augmentation of the students' training images: each image of a minibatch moves by
-    up to this many pixels in x and y (edge pixels repeated); 0: none."""
-    distill_final_epochs: int = 2
+    distill_final_epochs: int = 6
     """Passes over all labelled data after a stage's last round (learning rate falling to 0)."""
     distill_stop_success: float = 0.95
     """A macro-step's DAgger rounds end once two rounds in a row, the student acting alone,
@@ -229,7 +226,6 @@ class HRLConfig:
             ("pipeline.distill_rounds", 1),
             ("pipeline.distill_steps", 8),
             ("pipeline.distill_epochs", 1),
-            ("pipeline.distill_shift", 0),
             ("pipeline.distill_final_epochs", 0),
             ("pipeline.distill_own_episodes", 0),
             ("pipeline.distill_buffer", 1),

@@ -58,8 +58,6 @@ class DistillConfig:
     epochs: int = 2
     """Training after each round, in units of one round's labels: ``epochs * steps_per_round``
     samples drawn from the aggregated data set (so a round costs the same however much is kept)."""
-    shift: int = 0
-    """Random-shift augmentation (`random_shift`) of the training images, in pixels; 0: none."""
     minibatch_size: int = 128
     learning_rate: float = 3e-4
     buffer_size: int = 24_000
@@ -74,8 +72,8 @@ class DistillConfig:
     node join the teacher's start states there (the states the students' next macro-step meets)."""
     final_epochs: int = 0
     """Passes over the whole aggregated data set after the last round, with the learning rate
-    falling linearly to 0 over them: the rounds' 2 epochs each leave the student underfit (its
-    loss still falls round after round), and the last rounds' data is the most on-policy."""
+    falling linearly to 0 over them: the rounds' training leaves the student underfit (its loss
+    still falls round after round), and the last rounds' data is the most on-policy."""
     stop_success: float = 1.0
     """A macro-step's rounds end early once two rounds in a row, with the student acting alone,
     had at least this fraction of successful episodes (above 1: never)."""
@@ -125,33 +123,6 @@ class _Dataset:
         for start in range(0, total, batch_size):
             idx = order[start : start + batch_size]
             yield {k: v[idx] for k, v in self.obs.items()}, self.actions[idx]
-
-
-def random_shift(image: torch.Tensor, pad: int, generator: torch.Generator) -> torch.Tensor:
-    """Each image of a batch moved by its own random offset of up to `pad` pixels in x and y, the
-    edge pixels repeated into the gap (the random-shift augmentation of DrQ, Kostrikov et al. 2020).
-
-    Args:
-        image: ``(B, F, H, W, C)`` stacked frames (or ``(B, H, W, C)``), any dtype; all frames of a
-            stack move alike.
-        pad: the largest shift in pixels.
-        generator: draws the offsets, on the CPU (the same on every device).
-
-    Returns:
-        a tensor of `image`'s shape and dtype: pixel ``(y, x)`` of image ``b`` is the input's pixel
-        ``(clamp(y + dy_b), clamp(x + dx_b))``, with ``dy_b, dx_b`` in ``[-pad, pad]``.
-    """
-    if pad <= 0:
-        return image
-    stacked = image if image.dim() == 5 else image.unsqueeze(1)
-    b, _, h, w, _ = stacked.shape
-    offsets = torch.randint(-pad, pad + 1, (b, 2), generator=generator).to(image.device)
-    rows = (torch.arange(h, device=image.device)[None, :] + offsets[:, :1]).clamp(0, h - 1)  # (B, H)
-    cols = (torch.arange(w, device=image.device)[None, :] + offsets[:, 1:]).clamp(0, w - 1)  # (B, W)
-    batch = torch.arange(b, device=image.device)[:, None, None]
-    moved = stacked[batch, :, rows[:, :, None], cols[:, None, :]]  # (B, H, W, F, C)
-    moved = moved.permute(0, 3, 1, 2, 4)
-    return moved if image.dim() == 5 else moved.squeeze(1)
 
 
 def imitation_loss(student_mean: torch.Tensor, teacher_action: torch.Tensor) -> torch.Tensor:
@@ -206,7 +177,7 @@ def distill_worker(
         history["env_steps"] += (dcfg.steps_per_round // dcfg.num_envs) * dcfg.num_envs
         bar.update((dcfg.steps_per_round // dcfg.num_envs) * dcfg.num_envs)
         samples = dcfg.epochs * dcfg.steps_per_round
-        losses = [_fit_epoch(student.net, data, optimizer, dcfg.minibatch_size, generator, samples, dcfg.shift)]
+        losses = [_fit_epoch(student.net, data, optimizer, dcfg.minibatch_size, generator, samples)]
         history["success"].append(float(np.mean(finished)) if finished else float("nan"))
         history["loss"].append(float(np.mean(losses)))
         bar.set_postfix_str(
@@ -220,9 +191,7 @@ def distill_worker(
         for epoch in range(dcfg.final_epochs):
             for group in optimizer.param_groups:
                 group["lr"] = dcfg.learning_rate * (1.0 - epoch / dcfg.final_epochs)
-            history["final_loss"].append(
-                _fit_epoch(student.net, data, optimizer, dcfg.minibatch_size, generator, shift=dcfg.shift)
-            )
+            history["final_loss"].append(_fit_epoch(student.net, data, optimizer, dcfg.minibatch_size, generator))
     history["time_s"] = time.perf_counter() - start
     return history
 
@@ -241,14 +210,11 @@ def _fit_epoch(
     batch_size: int,
     generator: torch.Generator,
     samples: int | None = None,
-    shift: int = 0,
 ) -> float:
-    """Imitation-loss minibatches over `samples` samples of `data` (default: one pass), images
-    moved by `random_shift` of up to `shift` pixels; returns their mean loss."""
+    """Imitation-loss minibatches over `samples` samples of `data` (default: one pass); returns
+    their mean loss."""
     losses = []
     for batch_obs, batch_actions in data.minibatches(batch_size, generator, samples):
-        if shift > 0 and "image" in batch_obs:
-            batch_obs = {**batch_obs, "image": random_shift(batch_obs["image"], shift, generator)}
         mean, _ = net(batch_obs)
         loss = imitation_loss(mean, batch_actions)
         optimizer.zero_grad(set_to_none=True)

@@ -262,7 +262,6 @@ class Pipeline:
                 processes=p.distill_processes,
                 own_episodes=p.distill_own_episodes if students is not None else 0,
                 epochs=p.distill_epochs,
-                shift=p.distill_shift,
                 final_epochs=p.distill_final_epochs,
                 buffer_size=p.distill_buffer,
                 stop_success=p.distill_stop_success,

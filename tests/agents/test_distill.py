@@ -12,7 +12,6 @@ from flatland_tools.agents.distill import (
     distill_worker,
     imitation_loss,
     own_start_states,
-    random_shift,
 )
 from flatland_tools.agents.hrl import HRLTrainer, StateKeyPolicy, profile_config
 from flatland_tools.agents.networks import MLPActorCritic
@@ -24,28 +23,6 @@ def test_imitation_loss_by_hand() -> None:
     target = torch.tensor([[1.0, 1.0], [1.0, 1.0]])
     # squared errors 1, 0, 0, 4 -> mean 1.25
     assert float(imitation_loss(mean, target)) == pytest.approx(1.25)
-
-
-def test_random_shift_moves_each_image_by_its_own_offset_and_repeats_the_edge() -> None:
-    image = torch.zeros((64, 2, 5, 5, 3), dtype=torch.uint8)
-    image[:, :, 2, 2, :] = 200  # one bright pixel in the middle of both frames
-    image[:, :, :, 0, :] = 7  # the left column
-    moved = random_shift(image, 1, torch.Generator().manual_seed(0))
-    assert moved.shape == image.shape and moved.dtype == torch.uint8
-    seen = set()
-    for b in range(64):
-        ys, xs = torch.nonzero(moved[b, 0, :, :, 0] == 200, as_tuple=True)
-        assert len(ys) == 1  # the pixel moved, not smeared
-        dy, dx = 2 - int(ys[0]), 2 - int(xs[0])  # output (y, x) reads input (y + dy, x + dx)
-        assert abs(dy) <= 1 and abs(dx) <= 1
-        seen.add((dy, dx))
-        assert torch.equal(moved[b, 0], moved[b, 1])  # both frames of a stack alike
-        if dx == -1:  # reads one column to the left: column 0 repeats the left edge
-            assert torch.all(moved[b, 0, :, :2, :] == 7)
-        if dx == 1:  # reads one to the right: the left column is gone
-            assert not torch.any(moved[b, 0, :, :, :] == 7)
-    assert len(seen) == 9  # every offset in [-1, 1]^2 drawn
-    assert random_shift(image, 0, torch.Generator()) is image
 
 
 def _varying_teacher() -> MLPActorCritic:

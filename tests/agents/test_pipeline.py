@@ -176,9 +176,7 @@ def test_discovery_ends_at_the_first_way_home_or_the_budget(tmp_path: Path, monk
 def test_distillation_keeps_a_stage_only_if_it_validates_better(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    config = profile_config(
-        "smoke", inputs="vision", pipeline={"distill_stages": 4, "distill_epochs": 3, "distill_shift": 2}
-    )
+    config = profile_config("smoke", inputs="vision", pipeline={"distill_stages": 4, "distill_epochs": 3})
     teacher = _trainer()
     calls: list[Any] = []
     scores = iter([0.4, 0.6, 0.6, 0.9])
@@ -186,7 +184,7 @@ def test_distillation_keeps_a_stage_only_if_it_validates_better(
 
     def distill(teacher_: HRLTrainer, inputs: str, dcfg: Any, log: Any = None, students: Any = None) -> tuple:
         calls.append((dcfg.own_episodes, students))
-        assert (dcfg.epochs, dcfg.shift) == (3, 2)  # the pipeline's DAgger settings reach every stage
+        assert dcfg.epochs == 3  # the pipeline's DAgger settings reach every stage
         student = HRLTrainer(profile_config("smoke", inputs="vision"))
         student.env_steps = len(calls)
         return student, {"stage": len(calls)}
