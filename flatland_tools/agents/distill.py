@@ -72,8 +72,7 @@ class DistillConfig:
     node join the teacher's start states there (the states the students' next macro-step meets)."""
     final_epochs: int = 0
     """Passes over the whole aggregated data set after the last round, with the learning rate
-    falling linearly to 0 over them: the rounds' training leaves the student underfit (its loss
-    still falls round after round), and the last rounds' data is the most on-policy."""
+    falling linearly to 0 over them (0: none)."""
     stop_success: float = 1.0
     """A macro-step's rounds end early once two rounds in a row, with the student acting alone,
     had at least this fraction of successful episodes (above 1: never)."""
