@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The pre-registered seeds of docs/preregistration.md, two at a time (one core each): every seed's
-# vision + proprio pipeline, then every seed's vision pipeline reusing that run's state teacher.
+# The pre-registered seeds of docs/preregistration.md, two seeds at a time (one core each): each
+# seed's vision + proprio pipeline, then its vision pipeline reusing that run's state teacher.
 #   bash scripts/preregistered.sh RUNS_DIR [SEED ...]      (default seeds 0 1 2 3 4)
 # BIN (default .venv/bin of this checkout) holds flatland-train: run a frozen copy of the code
 # (git worktree) with the main checkout's virtual environment, e.g.
@@ -23,6 +23,4 @@ v() {  # the vision pipeline of seed $1, reusing that seed's state teacher
     --out "$2/v-s$1" > "$2/v-s$1.log" 2>&1 || true
 }
 export -f vp v
-# every vision + proprio run first, then the vision runs
-printf '%s\n' $seeds | xargs -P 2 -I{} bash -c 'vp {} '"$out"
-printf '%s\n' $seeds | xargs -P 2 -I{} bash -c 'v {} '"$out"
+printf '%s\n' $seeds | xargs -P 2 -I{} bash -c 'vp {} '"$out"'; v {} '"$out"

@@ -225,8 +225,8 @@ def _fit_epoch(
 
 def _teacher_labels(teacher: torch.nn.Module, views: list[Observer]) -> torch.Tensor:
     """The teacher's greedy actions (N, A) for the N envs' current states, on the teacher's device.
-    One forward pass per env (batch 1), as before devices: a batched pass rounds differently in the
-    last bits (~1e-6), which would change every distilled student."""
+    One forward pass per env (batch 1), so that a label does not depend on the number of envs: a
+    batched pass rounds differently in the last bits (~1e-6)."""
     device = module_device(teacher)
     return torch.cat([_act_batch(teacher, _stack([view.observe()], device)) for view in views])
 

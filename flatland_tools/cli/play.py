@@ -25,7 +25,7 @@ PLAY_EXAMPLES = """\
 examples:
   flatland-play                                        the oracle, one GIF in runs/oracle-demo
   flatland-play --agent pretrained --render gif        the shipped agent, runs/play-pretrained/episode_0.gif
-  flatland-play --agent runs/quick-state-s0 --episodes 5 --render mp4
+  flatland-play --agent runs/s0s --episodes 5 --render mp4
   flatland-play --agent pretrained --backend pybullet --render human      (the PyBullet GUI)
 """
 
