@@ -36,8 +36,8 @@ os.environ.setdefault("TQDM_DISABLE", "1")  # the DAgger progress bars
 import torch
 
 from flatland_tools.agents.config import HRLConfig, deep_merge, profile_config
-from flatland_tools.agents.distill import DistillConfig, distill_trainer, distill_worker
-from flatland_tools.agents.hrl import HRLTrainer, StateKeyPolicy, make_subtask_env, make_worker_net
+from flatland_tools.agents.hierarchy.distill import DistillConfig, distill_trainer, distill_worker
+from flatland_tools.agents.hierarchy.trainer import HRLTrainer, StateKeyPolicy, make_subtask_env, make_worker_net
 
 MACRO_STEP = "right.hand -> crossbar.1"
 FULL = {"worker_steps": 8192, "num_envs": 8, "num_steps": 128, "rounds": 2, "steps": 2048, "final_epochs": 2}
@@ -97,7 +97,7 @@ def distill_stage(device: str, size: dict[str, int], teacher_run: Path | None) -
     start = time.perf_counter()
     if teacher_run is not None:
         from flatland_tools import runs
-        from flatland_tools.agents.checkpoint import load_trainer
+        from flatland_tools.agents.hierarchy.checkpoint import load_trainer
 
         name = "checkpoints/teacher.pt" if (teacher_run / "checkpoints/teacher.pt").is_file() else runs.CHECKPOINT
         teacher = load_trainer(runs.load_checkpoint(teacher_run, name), device=device)

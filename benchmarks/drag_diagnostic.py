@@ -33,10 +33,10 @@ import numpy as np
 import torch
 
 from flatland_tools import runs
-from flatland_tools.agents.checkpoint import load_trainer
-from flatland_tools.agents.hrl import HRLTrainer, make_subtask_env, make_worker_net, run_worker
-from flatland_tools.agents.ppo import PPOConfig, make_vec_env, train_ppo
-from flatland_tools.agents.workers import Worker
+from flatland_tools.agents.hierarchy.checkpoint import load_trainer
+from flatland_tools.agents.hierarchy.trainer import HRLTrainer, make_subtask_env, make_worker_net, run_worker
+from flatland_tools.agents.hierarchy.workers import Worker
+from flatland_tools.agents.ppo.train import PPOConfig, make_vec_env, train_ppo
 from flatland_tools.oracle import Oracle, run_macro_step
 from flatland_tools.spec import resolve_scene
 from flatland_tools.world import GOAL, World

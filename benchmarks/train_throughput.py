@@ -8,8 +8,8 @@ with proprio, FC 512, shared trunk, Gaussian actor and critic heads). Prints the
 
 * env only: the 8-env vector env with random actions (gymnasium `SyncVectorEnv`, and SB3's
   `DummyVecEnv` with the image reshaped to (84, 84, 12));
-* ours: `flatland_tools.agents.ppo.train_ppo` with `WorkerNet`;
-* ours, overlapped: `flatland_tools.agents.overlapped_ppo.OverlappedPPO`, the same PPO with the envs
+* ours: `flatland_tools.agents.ppo.train.train_ppo` with `WorkerNet`;
+* ours, overlapped: `flatland_tools.agents.ppo.overlapped.OverlappedPPO`, the same PPO with the envs
   and acting in a second process while this one updates (policy lag of one update; two cores);
 * SB3: `PPO("MultiInputPolicy")` with an equivalent features extractor, timing `model.learn` only;
 * limit: forward + backward + Adam samples/s of `WorkerNet` on minibatches of 256 random stacked
@@ -43,8 +43,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from torch import nn
 
 from flatland_tools.agents.networks import WorkerNet, nature_cnn
-from flatland_tools.agents.overlapped_ppo import OverlappedPPO
-from flatland_tools.agents.ppo import PPOConfig, make_vec_env, ppo_loss, train_ppo
+from flatland_tools.agents.ppo.overlapped import OverlappedPPO
+from flatland_tools.agents.ppo.train import PPOConfig, make_vec_env, ppo_loss, train_ppo
 from flatland_tools.envs import FrameStackImage, SubtaskEnv
 
 NUM_ENVS, NUM_STEPS, EPOCHS, MINIBATCH = 8, 128, 4, 256

@@ -19,7 +19,7 @@ import time
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
-from flatland_tools.agents.hrl import HRLTrainer, profile_config
+from flatland_tools.agents.hierarchy.trainer import HRLTrainer, profile_config
 
 MACRO_STEP = "right.hand -> crossbar.1"
 

@@ -2,7 +2,7 @@
 
 A `Player` is who plays: a sequence of macro-steps and the worker that carries them out (None: the
 scripted oracle). `play` runs it on seeded layouts (``seed + i``) in a `ManagerEnv`, the way
-`flatland_tools.agents.evaluate.evaluate_sequence` does (macro-steps in order; the first that fails
+`flatland_tools.agents.hierarchy.evaluate.evaluate_sequence` does (macro-steps in order; the first that fails
 ends the episode), and either writes each episode as a GIF or MP4 (with a film strip of the first)
 or shows it live: a pygame window for pymunk, the PyBullet GUI for pybullet.
 `oracle_demo` is the oracle's one filmed episode with its old outputs (``episode.gif``,
@@ -73,7 +73,7 @@ def oracle_player(scene: str, backend: str) -> Player:
 def agent_player(trainer: Any, name: str, backend: str | None = None) -> Player:
     """A trained hierarchy (`HRLTrainer`): its sequence, run by its learned workers; `backend`
     (default: the one it trained on) may differ (zero-shot transfer)."""
-    from flatland_tools.agents.evaluate import LearnedWorker, subtask_groups
+    from flatland_tools.agents.hierarchy.evaluate import LearnedWorker, subtask_groups
     from flatland_tools.spec import resolve_scene
 
     config = trainer.config

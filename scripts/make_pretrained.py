@@ -77,7 +77,7 @@ def main(argv: list[str] | None = None) -> None:
 
 def _load(run_dir: Path, checkpoint: str | None) -> tuple[Any, str]:
     """The state hierarchy of `run_dir` and the checkpoint's name inside it; exit 2 if there is none."""
-    from flatland_tools.agents.checkpoint import load_trainer
+    from flatland_tools.agents.hierarchy.checkpoint import load_trainer
 
     if not run_dir.is_dir():
         fail(f"RUN_DIR {run_dir} does not exist")

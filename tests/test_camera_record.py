@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from flatland_tools.agents.config import HRLConfig
-from flatland_tools.agents.workers import make_subtask_env
+from flatland_tools.agents.hierarchy.workers import make_subtask_env
 from flatland_tools.cli import eval_main, train_main
 from flatland_tools.envs import ManagerEnv
 from flatland_tools.report.evaluate_cli import LoadedRun, _camera

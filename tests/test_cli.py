@@ -12,8 +12,8 @@ import pytest
 import torch
 
 from flatland_tools import runs
-from flatland_tools.agents.checkpoint import init_trainer_from, load_trainer, merge_config
-from flatland_tools.agents.hrl import make_subtask_env, profile_config
+from flatland_tools.agents.hierarchy.checkpoint import init_trainer_from, load_trainer, merge_config
+from flatland_tools.agents.hierarchy.trainer import make_subtask_env, profile_config
 from flatland_tools.agents.networks import MLPActorCritic
 from flatland_tools.cli import eval_main, play_main, train_main
 from flatland_tools.world import RELEASE

@@ -124,7 +124,7 @@ def _keys(tree: Any) -> set[str]:
 
 
 def test_make_pretrained_from_smoke_run(smoke_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    from flatland_tools.agents.checkpoint import load_trainer
+    from flatland_tools.agents.hierarchy.checkpoint import load_trainer
     from flatland_tools.runs import load_checkpoint
 
     small, exact = tmp_path / "agent16.pt", tmp_path / "agent32.pt"
@@ -187,7 +187,7 @@ def test_gui_camera_sees_the_whole_arena() -> None:
     vertical view, as ``getDebugVisualizerCamera`` reports under Xvfb)."""
     import pybullet as p
 
-    from flatland_tools.backends.pybullet_backend import gui_camera
+    from flatland_tools.backends.pybullet.backend import gui_camera
     from flatland_tools.spec import resolve_scene
 
     spec = resolve_scene("paper_t_tool")

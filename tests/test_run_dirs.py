@@ -84,7 +84,7 @@ def test_a_second_trainer_on_the_same_run_is_refused_and_a_dead_owners_lock_is_t
 
 
 DISTIL_TWO = """
-from flatland_tools.agents import distill
+from flatland_tools.agents.hierarchy import distill
 
 def two_workers(teacher):  # a teacher whose sequence runs two learned workers
     return [(w.macro, teacher.root) for w in list(teacher.workers.values())[:2]]

@@ -16,8 +16,8 @@ import pytest
 import torch
 
 from flatland_tools import runs
-from flatland_tools.agents import pipeline as pipe
-from flatland_tools.agents.hrl import HRLTrainer
+from flatland_tools.agents.hierarchy import pipeline as pipe
+from flatland_tools.agents.hierarchy.trainer import HRLTrainer
 from flatland_tools.cli import eval_main, train_main
 from flatland_tools.cli.train_args import train_parser
 from flatland_tools.spec.layout_ranges import TEST

@@ -43,7 +43,7 @@ import numpy as np
 import torch
 
 from flatland_tools.agents.networks import MLPActorCritic, WorkerNet
-from flatland_tools.agents.ppo import PPOConfig, evaluate_policy, make_vec_env, train_ppo
+from flatland_tools.agents.ppo.train import PPOConfig, evaluate_policy, make_vec_env, train_ppo
 from flatland_tools.envs import FrameStackImage, SubtaskEnv
 from flatland_tools.report.notebook import show, tutorial_setup
 
@@ -123,10 +123,10 @@ for inputs in ("vision+proprio", "vision"):
 # With `inputs="state"` the observation is a flat vector: proprioception, every salient position and
 # the connection status. An `MLPActorCritic` learns the reach in ~10k steps. `train_ppo` feeds
 # networks the observation dict, so the adapter the hierarchy itself uses (`StateKeyPolicy` in
-# `flatland_tools.agents.hrl`) hands the MLP the `"state"` entry.
+# `flatland_tools.agents.hierarchy.trainer`) hands the MLP the `"state"` entry.
 
 # %%
-from flatland_tools.agents.hrl import StateKeyPolicy as StateInput  # Dict({"state": ...}) -> MLP input
+from flatland_tools.agents.hierarchy.trainer import StateKeyPolicy as StateInput  # Dict({"state": ...}) -> MLP input
 
 
 def state_env():
@@ -194,7 +194,7 @@ for name, (net, stats, make_env) in runs.items():
 # * The state worker shows the same loop learning in seconds: handy for experiments.
 # * On pixels, most of the time goes into the update (4 epochs of a 1.7M-parameter network), while
 #   the envs and the acting pass wait. `OverlappedPPO(make_env, net, config).learn(steps)`
-#   (`flatland_tools.agents.overlapped_ppo`) steps and acts in a second process while this one
+#   (`flatland_tools.agents.ppo.overlapped`) steps and acts in a second process while this one
 #   updates: two cores, at the cost of acting with the weights from one update earlier (the loss
 #   takes its ratio against the policy that really acted). `make_env` must then be picklable: a
 #   module-level function or `functools.partial`, not a lambda.

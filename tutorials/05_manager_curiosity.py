@@ -17,7 +17,7 @@
 #
 # The **manager** chooses the next macro-step. It sees only the **abstract state**: which of the
 # 16 compatible magnet pairs are welded, plus whether the target is home (17 bits). Its actions are
-# the 31 macro-steps. It learns with Double DQN (`flatland_tools.agents.ddqn`), with an SMDP
+# the 31 macro-steps. It learns with Double DQN (`flatland_tools.agents.manager.ddqn`), with an SMDP
 # discount `gamma ** steps` over the primitive steps a macro-step took.
 #
 # The goal reward is far away (five macro-steps in the right order), so the manager is rewarded
@@ -39,8 +39,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 import torch
 
-from flatland_tools.agents.curiosity import NoveltyBonus
-from flatland_tools.agents.hrl import HRLTrainer, profile_config, run_worker
+from flatland_tools.agents.hierarchy.trainer import HRLTrainer, profile_config, run_worker
+from flatland_tools.agents.manager.curiosity import NoveltyBonus
 from flatland_tools.render import SchematicRenderer
 from flatland_tools.report.notebook import show, tutorial_setup
 from flatland_tools.spec import resolve_scene

@@ -34,9 +34,9 @@ import numpy as np
 import torch
 
 import flatland_tools.envs  # noqa: F401  (registers the environment ids)
-from flatland_tools.agents.hrl import StateKeyPolicy as StateInput  # Dict({"state": ...}) -> MLP input
+from flatland_tools.agents.hierarchy.trainer import StateKeyPolicy as StateInput  # Dict({"state": ...}) -> MLP input
 from flatland_tools.agents.networks import MLPActorCritic
-from flatland_tools.agents.ppo import PPOConfig, evaluate_policy, make_vec_env, train_ppo
+from flatland_tools.agents.ppo.train import PPOConfig, evaluate_policy, make_vec_env, train_ppo
 from flatland_tools.envs import SubtaskEnv
 from flatland_tools.render import SchematicRenderer
 from flatland_tools.report.notebook import show, tutorial_setup

@@ -43,9 +43,9 @@ import shutil
 import matplotlib.pyplot as plt
 
 from flatland_tools import runs
-from flatland_tools.agents.checkpoint import load_trainer
-from flatland_tools.agents.distill import DistillConfig, distill_worker
-from flatland_tools.agents.hrl import HRLTrainer, profile_config, run_worker
+from flatland_tools.agents.hierarchy.checkpoint import load_trainer
+from flatland_tools.agents.hierarchy.distill import DistillConfig, distill_worker
+from flatland_tools.agents.hierarchy.trainer import HRLTrainer, profile_config, run_worker
 from flatland_tools.cli import train_main
 from flatland_tools.report.notebook import show, tutorial_setup
 

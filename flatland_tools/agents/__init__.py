@@ -1,15 +1,18 @@
-"""Learning agents: PPO workers, a Double-DQN manager, curiosity bonuses, networks and buffers.
+"""Learning agents, by part: `ppo` (the workers' PPO), `manager` (Double DQN, curiosity, macro-step
+masks, planning), `hierarchy` (the trainer that joins them, distillation, checkpoints, evaluation and
+the pipeline of ``flatland-train``), `flat` (the flat PPO baseline), and the shared `config`,
+`networks`, `buffers` and `devices`.
 
-Everything here works on any gymnasium env (no backend imports). Main entry points:
+`ppo` and `manager.ddqn` work on any gymnasium env. Re-exported here:
 :class:`WorkerNet` / :class:`MLPActorCritic` + :func:`train_ppo` (workers), :class:`QNet` +
 :class:`DDQNAgent` (manager), :class:`NoveltyBonus` (the manager's curiosity reward).
 """
 
 from flatland_tools.agents.buffers import ReplayBuffer, RolloutBuffer, obs_to_tensor
-from flatland_tools.agents.curiosity import RND, NoveltyBonus, RunningMeanStd
-from flatland_tools.agents.ddqn import DDQNAgent, DDQNConfig, ddqn_target, linear_schedule, train_ddqn
+from flatland_tools.agents.manager.curiosity import RND, NoveltyBonus, RunningMeanStd
+from flatland_tools.agents.manager.ddqn import DDQNAgent, DDQNConfig, ddqn_target, linear_schedule, train_ddqn
 from flatland_tools.agents.networks import MLPActorCritic, QNet, WorkerNet, preprocess_image
-from flatland_tools.agents.ppo import (
+from flatland_tools.agents.ppo.train import (
     PPOConfig,
     compute_gae,
     evaluate_policy,

@@ -11,9 +11,9 @@ import math
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
-from flatland_tools.agents.ddqn import DDQNConfig
 from flatland_tools.agents.devices import check_device_name
-from flatland_tools.agents.ppo import PPOConfig
+from flatland_tools.agents.manager.ddqn import DDQNConfig
+from flatland_tools.agents.ppo.train import PPOConfig
 
 PLANS = ("ways_home", "greedy")
 INPUTS = ("vision+proprio", "vision", "state")
@@ -116,7 +116,7 @@ class HRLConfig:
     goal_reward: float = 10.0
     """Manager reward for bringing the target home."""
     mask_macro_steps: bool = True
-    """Hide the macro-steps that cannot change the abstract state at a node (`agents/masks.py`)."""
+    """Hide the macro-steps that cannot change the abstract state at a node (`agents/manager/masks.py`)."""
     mask_uncarried_pairs: bool = True
     """Also hide pairs of two points that no arm carries (two loose tools)."""
     skip_training_above: float = 0.8

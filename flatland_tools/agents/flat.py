@@ -17,13 +17,13 @@ import numpy as np
 import torch
 
 from flatland_tools import runs
-from flatland_tools.agents.checkpoint import load_module, shape_mismatch, trained_with
 from flatland_tools.agents.devices import resolve_device, to_cpu
-from flatland_tools.agents.evaluate import EvalResult
-from flatland_tools.agents.hrl import HRLConfig, StateKeyPolicy, act_greedy
+from flatland_tools.agents.hierarchy.checkpoint import load_module, shape_mismatch, trained_with
+from flatland_tools.agents.hierarchy.evaluate import EvalResult
+from flatland_tools.agents.hierarchy.trainer import HRLConfig, StateKeyPolicy, act_greedy
+from flatland_tools.agents.hierarchy.workers import EndOnPhysicsError
 from flatland_tools.agents.networks import MLPActorCritic, WorkerNet
-from flatland_tools.agents.ppo import PPOConfig, evaluate_policy, make_vec_env, train_ppo
-from flatland_tools.agents.workers import EndOnPhysicsError
+from flatland_tools.agents.ppo.train import PPOConfig, evaluate_policy, make_vec_env, train_ppo
 from flatland_tools.envs import FrameStackImage, ToolEnv
 from flatland_tools.spec.layout_ranges import TEST
 

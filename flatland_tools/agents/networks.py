@@ -10,7 +10,7 @@
   continuous-action MLP), for toy environments and fast tests.
 * :class:`QNet` -- the manager's MLP: Linear(n,128)-ReLU-Linear(128,128)-ReLU-Linear(128,n_actions).
 
-Both actor-critics implement the interface that :func:`flatland_tools.agents.ppo.train_ppo` uses::
+Both actor-critics implement the interface that :func:`flatland_tools.agents.ppo.train.train_ppo` uses::
 
     value = net.get_value(obs)                                       # (B,)
     action, logprob, entropy, value = net.get_action_and_value(obs)  # (B, A), (B,), (B,), (B,)

@@ -11,7 +11,7 @@ from flatland_tools.spec.scene import SceneSpec
 # name -> (module, class, options class, pip extra that provides the engine)
 _REGISTRY: dict[str, tuple[str, str, str, str]] = {
     "pymunk": ("flatland_tools.backends.pymunk_backend", "PymunkBackend", "PymunkOptions", "pymunk"),
-    "pybullet": ("flatland_tools.backends.pybullet_backend", "PybulletBackend", "PybulletOptions", "pybullet"),
+    "pybullet": ("flatland_tools.backends.pybullet.backend", "PybulletBackend", "PybulletOptions", "pybullet"),
 }
 BACKENDS = tuple(_REGISTRY)
 

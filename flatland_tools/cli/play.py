@@ -158,8 +158,8 @@ def load_run_agent(run_dir: Path) -> Any:
     """The final agent (`HRLTrainer`) of a hierarchical run, playing the run's own copy of its scene;
     ``RunDirError``/``ValueError`` say what is wrong."""
     from flatland_tools import runs
-    from flatland_tools.agents.checkpoint import load_trainer
     from flatland_tools.agents.flat import is_flat_run
+    from flatland_tools.agents.hierarchy.checkpoint import load_trainer
 
     if not run_dir.is_dir():
         raise runs.RunDirError(f"run directory {run_dir} does not exist")

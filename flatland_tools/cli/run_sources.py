@@ -53,7 +53,7 @@ def start_run_dir(out: Path, config: Any, runs: Any, **origin: Any) -> None:
     digest = runs.store_scene(out, config.scene)
     runs.write_json(out / runs.CONFIG, {**config.to_dict(), **origin, "scene_sha256": digest})
     if not origin.get("baseline"):
-        from flatland_tools.agents.pipeline import StageLog
+        from flatland_tools.agents.hierarchy.pipeline import StageLog
 
         StageLog().write(out)  # resumable from here on, even if killed during its first decision
 
@@ -66,8 +66,8 @@ def _refuse_existing(out: Path, runs: Any) -> None:
 def new_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Any, Path]:
     """(run config, hierarchy trainer, run directory) of a new run; the directory is created only
     after the config, the scene and the trainer were built."""
-    from flatland_tools.agents.hrl import HRLTrainer
-    from flatland_tools.agents.pipeline import hierarchy_config
+    from flatland_tools.agents.hierarchy.pipeline import hierarchy_config
+    from flatland_tools.agents.hierarchy.trainer import HRLTrainer
 
     config = resolve_config(args)
     check_scene(config.scene)
@@ -88,7 +88,7 @@ TEACHER_STAGES = ("discover", "polish", "practice")
 def reused_teacher(config: Any, runs: Any) -> tuple[Path, Any, str]:
     """(source run, its stage log, its teacher checkpoint name) of ``pipeline.teacher_from``; exit 2
     unless that run finished its teacher's stages with this run's seed and hierarchy settings."""
-    from flatland_tools.agents.pipeline import TEACHER, StageLog, hierarchy_config
+    from flatland_tools.agents.hierarchy.pipeline import TEACHER, StageLog, hierarchy_config
 
     source = Path(config.pipeline.teacher_from)
     if not (source / "stage.json").is_file():
@@ -109,8 +109,8 @@ def reused_teacher(config: Any, runs: Any) -> tuple[Path, Any, str]:
 
 def adopt_teacher(out: Path, config: Any, teacher: tuple[Path, Any, str], runs: Any) -> Any:
     """Start run `out` at distillation with the teacher of `teacher` (see `reused_teacher`)."""
-    from flatland_tools.agents.checkpoint import load_trainer
-    from flatland_tools.agents.pipeline import StageLog
+    from flatland_tools.agents.hierarchy.checkpoint import load_trainer
+    from flatland_tools.agents.hierarchy.pipeline import StageLog
 
     source, stages, name = teacher
     runs.atomic_write_bytes(out / runs.CHECKPOINT, (source / name).read_bytes())
@@ -151,15 +151,15 @@ def run_config(out: Path, runs: Any) -> Any:
 def resume_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Any, Path]:
     """(run config, trainer at the stage in progress, run directory) of the run in --out; exit 2 if
     an explicit --backend, --inputs, --scene or --seed differs from the run's."""
-    from flatland_tools.agents.checkpoint import merge_config
     from flatland_tools.agents.flat import RUN_ONLY_KEYS
+    from flatland_tools.agents.hierarchy.checkpoint import merge_config
 
     out: Path = args.out or default_out(args)
     if not (out / "stage.json").is_file():
         fail(f"cannot resume: {out} holds no pipeline run (no stage.json); start one without --resume")
     take_lock(out, runs)
     config = run_config(out, runs)
-    from flatland_tools.agents.pipeline import StageLog
+    from flatland_tools.agents.hierarchy.pipeline import StageLog
 
     try:
         StageLog.read(out)
@@ -181,7 +181,7 @@ def resume_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Any, Path]:
         runs.write_json(out / runs.CONFIG, {**config.to_dict(), **origin, "resumed_with": history})
     trainer = _resumed_trainer(out, config, runs)
     if overrides:
-        from flatland_tools.agents.checkpoint import trainer_state_dict
+        from flatland_tools.agents.hierarchy.checkpoint import trainer_state_dict
 
         trainer.config = merge_config(trainer.config.to_dict(), overrides)
         runs.save_checkpoint(out, trainer_state_dict(trainer))  # the checkpoint and config.json agree from here on
@@ -192,9 +192,9 @@ def resume_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Any, Path]:
 
 def _resumed_trainer(out: Path, config: Any, runs: Any) -> Any:
     """The trainer at `out`'s last checkpoint, or a new one if the run stopped before its first."""
-    from flatland_tools.agents.checkpoint import load_trainer
-    from flatland_tools.agents.hrl import HRLTrainer
-    from flatland_tools.agents.pipeline import StageLog, hierarchy_config
+    from flatland_tools.agents.hierarchy.checkpoint import load_trainer
+    from flatland_tools.agents.hierarchy.pipeline import StageLog, hierarchy_config
+    from flatland_tools.agents.hierarchy.trainer import HRLTrainer
 
     if not (out / runs.CHECKPOINT).is_file() and StageLog.read(out).stage == "discover":
         return _build(HRLTrainer, hierarchy_config(config))  # killed during its first decision
@@ -226,9 +226,9 @@ def _merged(args: argparse.Namespace, config: Any, overrides: dict[str, Any], me
 def init_from_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Any, Path]:
     """A new run whose hierarchy starts from --init-from's (see `init_trainer_from`): the source run's
     config with this command's --profile, --config and flags applied."""
-    from flatland_tools.agents.checkpoint import HRL_FORMAT, init_trainer_from, merge_config
-    from flatland_tools.agents.hrl import PROFILES
-    from flatland_tools.agents.pipeline import TEACHER, hierarchy_config
+    from flatland_tools.agents.hierarchy.checkpoint import HRL_FORMAT, init_trainer_from, merge_config
+    from flatland_tools.agents.hierarchy.pipeline import TEACHER, hierarchy_config
+    from flatland_tools.agents.hierarchy.trainer import PROFILES
 
     source: Path = args.init_from
     if not source.is_dir():

@@ -1,4 +1,4 @@
-"""``flatland-train``: build or resume the run, then let the pipeline (`agents/pipeline.py`) run
+"""``flatland-train``: build or resume the run, then let the pipeline (`agents/hierarchy/pipeline.py`) run
 its stages, writing metrics, checkpoints, the stage record, the sequence and the summary."""
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ def run_pipeline(config: Any, trainer: Any, out: Path, resumed: bool, runs: Any)
     and exits 130 (``--resume`` goes on)."""
     from tqdm import tqdm
 
-    from flatland_tools.agents.pipeline import Pipeline
+    from flatland_tools.agents.hierarchy.pipeline import Pipeline
 
     log = runs.MetricsLog(out)
     if resumed:

@@ -41,7 +41,7 @@ def _acting_weights(net: torch.nn.Module, dtype: torch.dtype) -> dict[str, torch
 def _sequence_workers(trainer: Any, labels: list[str]) -> list[str]:
     """Keys of the trainer's workers that carry out `labels` from the root, at the abstract states the
     sequence passes through (a node-specific drag worker only where the sequence drags)."""
-    from flatland_tools.agents.distill import sequence_worker_keys
+    from flatland_tools.agents.hierarchy.distill import sequence_worker_keys
 
     keys = [key for key in sequence_worker_keys(trainer) if key in trainer.workers]
     wanted = set(labels)
@@ -91,9 +91,9 @@ def load_pretrained(path: Path, device: str = "auto") -> Any:
     workers' acting weights (float32), its manager's Q-network, and ``sequence()`` returning the
     file's sequence. ``ValueError`` naming `path` if the file is missing, corrupt, or its weights do
     not fit its scene (or the device is not on this machine)."""
-    from flatland_tools.agents.checkpoint import load_module
     from flatland_tools.agents.config import HRLConfig
-    from flatland_tools.agents.hrl import HRLTrainer
+    from flatland_tools.agents.hierarchy.checkpoint import load_module
+    from flatland_tools.agents.hierarchy.trainer import HRLTrainer
 
     state = read_pretrained(path)
     source = f"pretrained agent {path}"
@@ -119,7 +119,7 @@ def _load_worker(
     trainer: Any, by_label: dict[str, Any], key: str, weights: dict[str, torch.Tensor], config: dict, source: str
 ) -> None:
     """Worker `key`'s network: its fresh parameters overwritten by the stored acting ones (float32)."""
-    from flatland_tools.agents.checkpoint import load_module
+    from flatland_tools.agents.hierarchy.checkpoint import load_module
 
     label, _, bits = key.partition(" @ ")
     if label not in by_label:

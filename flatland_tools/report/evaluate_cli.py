@@ -215,7 +215,7 @@ def _load_run(run_dir: Path, flat_only: bool, taken: set[str], device: str = "au
 
 def _load_hierarchical(run_dir: Path, state: dict[str, Any], device: str = "auto") -> Any:
     """The `HRLTrainer` of a hierarchical checkpoint, after checking it against ``config.json``."""
-    from flatland_tools.agents.checkpoint import check_format, load_trainer, shape_mismatch, trained_with
+    from flatland_tools.agents.hierarchy.checkpoint import check_format, load_trainer, shape_mismatch, trained_with
 
     source = f"checkpoint {run_dir / runs.CHECKPOINT}"
     check_format(state)
@@ -240,7 +240,7 @@ def _unique(name: str, run_dir: Path, taken: set[str]) -> str:
 
 
 def _evaluate_hierarchical(run: LoadedRun, args: argparse.Namespace) -> dict[str, Any]:
-    from flatland_tools.agents.evaluate import LearnedWorker, evaluate_sequence
+    from flatland_tools.agents.hierarchy.evaluate import LearnedWorker, evaluate_sequence
 
     trainer = run.trainer
     sequence = trainer.sequence()
@@ -297,7 +297,7 @@ def _shown_per_run(
 
 def _baseline_rows(run: LoadedRun, args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     """The scripted oracle's and a random policy's rows on the T plan of `run`'s scene."""
-    from flatland_tools.agents.evaluate import evaluate_sequence
+    from flatland_tools.agents.hierarchy.evaluate import evaluate_sequence
     from flatland_tools.oracle import t_tool_plan
     from flatland_tools.spec import resolve_scene
 
@@ -351,7 +351,7 @@ def _write_episode_media(run: LoadedRun, row: dict[str, Any], args: argparse.Nam
     """Film strip (Fig. 5) and GIF of the first successful and the first failed evaluation episode,
     re-run with the same seed (the learned workers act greedily, so the episode repeats exactly),
     filmed with the camera the run was evaluated with (PyBullet's own for ``native``)."""
-    from flatland_tools.agents.evaluate import LearnedWorker, evaluate_sequence
+    from flatland_tools.agents.hierarchy.evaluate import LearnedWorker, evaluate_sequence
     from flatland_tools.demo import frame_source
     from flatland_tools.report.media import film_strip, write_animation, write_png
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from flatland_tools.agents.curiosity import RND, NoveltyBonus, RunningMeanStd, state_key
+from flatland_tools.agents.manager.curiosity import RND, NoveltyBonus, RunningMeanStd, state_key
 
 
 def test_first_visit_bonus() -> None:

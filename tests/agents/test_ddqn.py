@@ -11,7 +11,7 @@ import torch
 from gymnasium import spaces
 
 from flatland_tools.agents.buffers import ReplayBuffer
-from flatland_tools.agents.ddqn import DDQNAgent, DDQNConfig, ddqn_target, linear_schedule, train_ddqn
+from flatland_tools.agents.manager.ddqn import DDQNAgent, DDQNConfig, ddqn_target, linear_schedule, train_ddqn
 
 
 class ChainEnv(gym.Env):

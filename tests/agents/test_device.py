@@ -18,15 +18,15 @@ from gymnasium import spaces
 
 from flatland_tools import runs
 from flatland_tools.agents.buffers import RolloutBuffer
-from flatland_tools.agents.checkpoint import load_trainer, trainer_state_dict
 from flatland_tools.agents.config import HRLConfig
-from flatland_tools.agents.ddqn import DDQNAgent, DDQNConfig
 from flatland_tools.agents.devices import check_device_name, module_device, resolve_device, to_cpu
-from flatland_tools.agents.distill import _Dataset
-from flatland_tools.agents.hrl import HRLTrainer, profile_config
+from flatland_tools.agents.hierarchy.checkpoint import load_trainer, trainer_state_dict
+from flatland_tools.agents.hierarchy.distill import _Dataset
+from flatland_tools.agents.hierarchy.trainer import HRLTrainer, profile_config
+from flatland_tools.agents.manager.ddqn import DDQNAgent, DDQNConfig
 from flatland_tools.agents.networks import MLPActorCritic
-from flatland_tools.agents.ppo import PPOConfig, RolloutCarry, collect_rollout, make_vec_env, ppo_update
-from flatland_tools.agents.rollout import seeded_generator
+from flatland_tools.agents.ppo.rollout import seeded_generator
+from flatland_tools.agents.ppo.train import PPOConfig, RolloutCarry, collect_rollout, make_vec_env, ppo_update
 from flatland_tools.cli import eval_main, train_main
 from flatland_tools.world import MacroStep
 

@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 import torch
 
-from flatland_tools.agents.distill import (
+from flatland_tools.agents.hierarchy.distill import (
     DistillConfig,
     distill_trainer,
     distill_worker,
     imitation_loss,
     own_start_states,
 )
-from flatland_tools.agents.hrl import HRLTrainer, StateKeyPolicy, profile_config
+from flatland_tools.agents.hierarchy.trainer import HRLTrainer, StateKeyPolicy, profile_config
 from flatland_tools.agents.networks import MLPActorCritic
 from flatland_tools.world import MacroStep
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flatland_tools.agents.evaluate import evaluate_sequence, subtask_groups
-from flatland_tools.agents.hrl import profile_config
+from flatland_tools.agents.hierarchy.evaluate import evaluate_sequence, subtask_groups
+from flatland_tools.agents.hierarchy.trainer import profile_config
 from flatland_tools.oracle import OracleWorker, t_tool_plan
 from flatland_tools.spec import resolve_scene
 from flatland_tools.world import MacroStep, World

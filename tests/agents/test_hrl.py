@@ -11,8 +11,8 @@ import pytest
 import torch
 
 from flatland_tools import runs
-from flatland_tools.agents.checkpoint import load_trainer, trainer_state_dict
-from flatland_tools.agents.hrl import (
+from flatland_tools.agents.hierarchy.checkpoint import load_trainer, trainer_state_dict
+from flatland_tools.agents.hierarchy.trainer import (
     HRLTrainer,
     StateKeyPolicy,
     Worker,
@@ -21,7 +21,7 @@ from flatland_tools.agents.hrl import (
     profile_config,
     run_worker,
 )
-from flatland_tools.agents.ppo import PPOConfig, evaluate_policy, make_vec_env, train_ppo
+from flatland_tools.agents.ppo.train import PPOConfig, evaluate_policy, make_vec_env, train_ppo
 from flatland_tools.world import resolve_macro_step
 
 

@@ -15,8 +15,8 @@ import pytest
 import torch
 
 from flatland_tools.agents.networks import MLPActorCritic
-from flatland_tools.agents.overlapped_ppo import OverlappedPPO
-from flatland_tools.agents.ppo import PPOConfig, evaluate_policy
+from flatland_tools.agents.ppo.overlapped import OverlappedPPO
+from flatland_tools.agents.ppo.train import PPOConfig, evaluate_policy
 from tests.agents.test_ppo import PointEnv
 
 
@@ -113,8 +113,8 @@ class DiscreteEnv(PointEnv):
 OWNER = """
 import sys, time
 from flatland_tools.agents.networks import MLPActorCritic
-from flatland_tools.agents.overlapped_ppo import OverlappedPPO
-from flatland_tools.agents.ppo import PPOConfig
+from flatland_tools.agents.ppo.overlapped import OverlappedPPO
+from flatland_tools.agents.ppo.train import PPOConfig
 from tests.agents.test_ppo import PointEnv
 
 ppo = OverlappedPPO(PointEnv, MLPActorCritic(2, 2), PPOConfig(num_envs=2, num_steps=16, minibatch_size=16))

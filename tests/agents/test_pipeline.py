@@ -1,4 +1,4 @@
-"""The pipeline's stages (`agents/pipeline.py`): when each ends, what it keeps, and that every
+"""The pipeline's stages (`agents/hierarchy/pipeline.py`): when each ends, what it keeps, and that every
 choice is measured on validation layouts and never on test ones."""
 
 from __future__ import annotations
@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import torch
 
-from flatland_tools.agents import pipeline as pipe
-from flatland_tools.agents.evaluate import EvalResult
-from flatland_tools.agents.hrl import HRLTrainer, profile_config
+from flatland_tools.agents.hierarchy import pipeline as pipe
+from flatland_tools.agents.hierarchy.evaluate import EvalResult
+from flatland_tools.agents.hierarchy.trainer import HRLTrainer, profile_config
 from flatland_tools.spec.layout_ranges import RANGES, TEST, TRAINING, VALIDATION, range_of
 
 

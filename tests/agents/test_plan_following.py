@@ -1,4 +1,4 @@
-"""Following a hierarchical run's plan (`agents/plan_following.py`): which way home to follow, chained polish
+"""Following a hierarchical run's plan (`agents/hierarchy/plan_following.py`): which way home to follow, chained polish
 along it from fresh layouts, practice, comparing ways home and searching for new ones."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import dataclasses
 
 import pytest
 
-from flatland_tools.agents.hrl import HRLTrainer, Worker, profile_config, run_worker
+from flatland_tools.agents.hierarchy.trainer import HRLTrainer, Worker, profile_config, run_worker
 
 
 def test_without_a_way_home_there_is_no_plan_and_greedy_plans_follow_the_manager() -> None:

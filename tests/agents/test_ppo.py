@@ -15,7 +15,7 @@ from torch import nn
 
 from flatland_tools.agents.buffers import RolloutBuffer
 from flatland_tools.agents.networks import MLPActorCritic, WorkerNet
-from flatland_tools.agents.ppo import (
+from flatland_tools.agents.ppo.train import (
     PPOConfig,
     RolloutCarry,
     collect_rollout,

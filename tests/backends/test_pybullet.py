@@ -13,7 +13,7 @@ pytest.importorskip("pybullet")
 
 from flatland_tools.backends import initial_state, make_backend
 from flatland_tools.backends.base import relative_pose
-from flatland_tools.backends.pybullet_backend import PybulletBackend, PybulletOptions
+from flatland_tools.backends.pybullet.backend import PybulletBackend, PybulletOptions
 from flatland_tools.spec import Layout, nominal_layout, paper_t_tool
 from flatland_tools.spec import layout as scene_layout
 from flatland_tools.spec.kinematics import hand_position

@@ -1,4 +1,4 @@
-"""`PybulletOptions`: numerics and physical tuning of the PyBullet backend (`pybullet_backend`)."""
+"""`PybulletOptions`: numerics and physical tuning of the PyBullet backend (`backend`)."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ class PybulletOptions:
     loaded weld yield ~5 mm / 25 mrad (e.g. a T pressed against the target by 50 N m motors)."""
     gui: bool = False
     """Open Bullet's GUI window (only when a display exists; otherwise DIRECT with a warning), its
-    camera on the table from behind the arms (`pybullet_backend.gui_camera`); ``flatland-play
+    camera on the table from behind the arms (`backend.gui_camera`); ``flatland-play
     --backend pybullet --render human`` sets it."""
     motor_force_scale: float = 1.0
     """Joint motor force = this x the spec's ``max_torque``."""

@@ -40,7 +40,7 @@ from tqdm import tqdm
 
 from flatland_tools.agents.buffers import obs_to_tensor
 from flatland_tools.agents.devices import module_device, resolve_device, to_cpu
-from flatland_tools.agents.hrl import HRLConfig, HRLTrainer, Node, Worker, make_subtask_env
+from flatland_tools.agents.hierarchy.trainer import HRLConfig, HRLTrainer, Node, Worker, make_subtask_env
 from flatland_tools.agents.processes import exit_with_parent
 from flatland_tools.envs.observation import Observer
 from flatland_tools.spec.layout_ranges import TRAINING
@@ -317,7 +317,7 @@ def own_start_states(trainer: HRLTrainer, episodes: int, seed: int) -> dict[Node
     """Run `trainer`'s sequence greedily with its own workers on `episodes` fresh layouts (seeds
     ``seed + i``) and keep, for each abstract state along the sequence, the world states reached there
     (until the first failed macro-step): the start states its next macro-step meets in evaluation."""
-    from flatland_tools.agents.evaluate import LearnedWorker, manager_env
+    from flatland_tools.agents.hierarchy.evaluate import LearnedWorker, manager_env
 
     config, sequence = trainer.config, trainer.sequence()
     env = manager_env(config, LearnedWorker(trainer.workers, config.frame_stack, trainer.worker_key), len(sequence))

@@ -28,7 +28,7 @@ from gymnasium.vector import AutoresetMode
 from torch import nn
 
 from flatland_tools.agents.buffers import RolloutBuffer, obs_to_tensor
-from flatland_tools.agents.ppo_math import compute_gae
+from flatland_tools.agents.ppo.update import compute_gae
 
 __all__ = ["RolloutCarry", "autoreset_mode", "collect_rollout", "make_vec_env", "seeded_generator"]
 

@@ -28,11 +28,11 @@ from pathlib import Path
 from typing import Any
 
 from flatland_tools import runs
-from flatland_tools.agents.checkpoint import load_trainer, trainer_state_dict
 from flatland_tools.agents.config import HRLConfig
-from flatland_tools.agents.distill import DistillConfig, distill_trainer
-from flatland_tools.agents.evaluate import EvalResult, LearnedWorker, evaluate_sequence
-from flatland_tools.agents.hrl import HRLTrainer
+from flatland_tools.agents.hierarchy.checkpoint import load_trainer, trainer_state_dict
+from flatland_tools.agents.hierarchy.distill import DistillConfig, distill_trainer
+from flatland_tools.agents.hierarchy.evaluate import EvalResult, LearnedWorker, evaluate_sequence
+from flatland_tools.agents.hierarchy.trainer import HRLTrainer
 from flatland_tools.spec.layout_ranges import TEST, VALIDATION, LayoutRange
 
 STAGE_FILE = "stage.json"

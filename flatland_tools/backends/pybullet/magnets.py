@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 import pybullet as p
 
-from flatland_tools.backends import pybullet_shapes as shapes
 from flatland_tools.backends.base import Pair, pair, relative_pose
-from flatland_tools.backends.pybullet_client import NO_ROTATION
+from flatland_tools.backends.pybullet import shapes
+from flatland_tools.backends.pybullet.client import NO_ROTATION
 
 
 class MagnetsMixin:

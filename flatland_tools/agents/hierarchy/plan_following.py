@@ -1,6 +1,6 @@
 """Following a hierarchical run's plan: which sequence to run, and polishing the workers along it.
 
-A mixin of `flatland_tools.agents.hrl.HRLTrainer` (it uses the trainer's config, macro-steps,
+A mixin of `flatland_tools.agents.hierarchy.trainer.HRLTrainer` (it uses the trainer's config, macro-steps,
 manager, transitions, goal tallies and `step`), kept apart so that the loop's module holds the
 loop itself.
 """
@@ -14,9 +14,9 @@ import numpy as np
 import torch
 
 from flatland_tools.agents.config import HRLConfig
-from flatland_tools.agents.ddqn import DDQNAgent
-from flatland_tools.agents.planning import Node, best_history
-from flatland_tools.agents.workers import Worker
+from flatland_tools.agents.hierarchy.workers import Worker
+from flatland_tools.agents.manager.ddqn import DDQNAgent
+from flatland_tools.agents.manager.planning import Node, best_history
 from flatland_tools.world import GOAL, MacroStep, WorldState
 
 WAYS_HOME_WINDOW = 6

@@ -20,7 +20,7 @@ import torch
 
 from flatland_tools.agents.config import HRLConfig, deep_merge
 from flatland_tools.agents.devices import to_cpu
-from flatland_tools.agents.hrl import HRLTrainer
+from flatland_tools.agents.hierarchy.trainer import HRLTrainer
 from flatland_tools.backends import BackendState
 from flatland_tools.world import WorldState
 

@@ -1,9 +1,9 @@
 """The 3D backend: a PyBullet world on a table, compiled from a `SceneSpec`.
 
 `PybulletBackend` holds the world's state and runs it (state, control, stepping); its parts live in
-sibling modules: `pybullet_options` (`PybulletOptions`), `pybullet_client` (the client, collision
-groups), the mixins `pybullet_scene` (building), `pybullet_reads` (planar reads), `pybullet_magnets`
-(contacts, welds) and `pybullet_camera` (rendering), and the shape helpers in `pybullet_shapes`.
+sibling modules: `options` (`PybulletOptions`), `client` (the client, collision
+groups), the mixins `scene` (building), `reads` (planar reads), `magnets`
+(contacts, welds) and `camera` (rendering), and the shape helpers in `shapes`.
 
 Engine choices, all internal to these modules:
 
@@ -49,7 +49,6 @@ from typing import Any
 import numpy as np
 import pybullet as p
 
-from flatland_tools.backends import pybullet_shapes as shapes
 from flatland_tools.backends.base import (
     BackendState,
     Pair,
@@ -58,12 +57,13 @@ from flatland_tools.backends.base import (
     reseated_snapshot,
     validate_state,
 )
-from flatland_tools.backends.pybullet_camera import CameraMixin
-from flatland_tools.backends.pybullet_client import LINK, NO_ROTATION, TABLE, TARGET, TOOL, WALL, _Client
-from flatland_tools.backends.pybullet_magnets import MagnetsMixin
-from flatland_tools.backends.pybullet_options import PybulletOptions
-from flatland_tools.backends.pybullet_reads import ReadsMixin
-from flatland_tools.backends.pybullet_scene import SceneMixin
+from flatland_tools.backends.pybullet import shapes
+from flatland_tools.backends.pybullet.camera import CameraMixin
+from flatland_tools.backends.pybullet.client import LINK, NO_ROTATION, TABLE, TARGET, TOOL, WALL, _Client
+from flatland_tools.backends.pybullet.magnets import MagnetsMixin
+from flatland_tools.backends.pybullet.options import PybulletOptions
+from flatland_tools.backends.pybullet.reads import ReadsMixin
+from flatland_tools.backends.pybullet.scene import SceneMixin
 from flatland_tools.spec import layout
 from flatland_tools.spec.scene import SceneSpec
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flatland_tools.backends import pybullet_shapes as shapes
+from flatland_tools.backends.pybullet import shapes
 
 
 class ReadsMixin:

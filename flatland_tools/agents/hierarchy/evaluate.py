@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from flatland_tools.agents.hrl import HRLConfig, Worker, act_greedy
+from flatland_tools.agents.hierarchy.trainer import HRLConfig, Worker, act_greedy
 from flatland_tools.envs import ManagerEnv, WorkerPolicy
 from flatland_tools.world import RELEASE, MacroStep, PhysicsError, World
 

@@ -1,10 +1,10 @@
 """PPO that collects the next rollout while it learns from the last one: two processes, two cores.
 
-Synchronous PPO (:func:`~flatland_tools.agents.ppo.train_ppo`) steps the envs, acts and updates one
+Synchronous PPO (:func:`~flatland_tools.agents.ppo.train.train_ppo`) steps the envs, acts and updates one
 after the other, so one env step costs ``1/env + 1/acting + epochs/update`` seconds at best. Here a
 spawned *collector* process owns the vector env and a copy of the network and fills one of two
 shared-memory :class:`RolloutBuffer` s while the caller's process (the *learner*) runs
-:func:`~flatland_tools.agents.ppo.ppo_update` on the other. With one torch thread each, the cost of
+:func:`~flatland_tools.agents.ppo.train.ppo_update` on the other. With one torch thread each, the cost of
 a step falls to about ``max(1/env + 1/acting, epochs/update)``: the update's compute limit.
 
 The price is a policy lag of one update: rollout ``k + 1`` is collected with the weights from
@@ -42,9 +42,9 @@ from torch import nn
 
 from flatland_tools.agents.buffers import RolloutBuffer
 from flatland_tools.agents.devices import module_device
-from flatland_tools.agents.ppo import PPOConfig, ppo_update
+from flatland_tools.agents.ppo.rollout import RolloutCarry, collect_rollout, make_vec_env, seeded_generator
+from flatland_tools.agents.ppo.train import PPOConfig, ppo_update
 from flatland_tools.agents.processes import exit_with_parent
-from flatland_tools.agents.rollout import RolloutCarry, collect_rollout, make_vec_env, seeded_generator
 
 __all__ = ["OverlappedPPO"]
 
@@ -189,7 +189,7 @@ class OverlappedPPO:
         self, total_steps: int, callback: Callable[[dict[str, Any]], bool | None] | None = None
     ) -> dict[str, Any]:
         """Train for about ``total_steps`` env steps (whole rollouts, at least one); the result dict of
-        :func:`~flatland_tools.agents.ppo.train_ppo` (``global_step`` counts this call's steps only).
+        :func:`~flatland_tools.agents.ppo.train.train_ppo` (``global_step`` counts this call's steps only).
 
         ``callback`` gets each update's stats; returning ``False`` stops (the rollout in flight is
         awaited and dropped, so no process is left writing)."""

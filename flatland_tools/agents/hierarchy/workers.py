@@ -13,8 +13,8 @@ import torch
 from flatland_tools.agents.buffers import obs_to_tensor
 from flatland_tools.agents.config import HRLConfig
 from flatland_tools.agents.devices import module_device
+from flatland_tools.agents.manager.planning import Node
 from flatland_tools.agents.networks import MLPActorCritic, WorkerNet
-from flatland_tools.agents.planning import Node
 from flatland_tools.envs import FrameStackImage, SubtaskEnv
 from flatland_tools.world import MacroStep, PhysicsError, World, WorldState
 

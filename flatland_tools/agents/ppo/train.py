@@ -6,8 +6,8 @@
 * :func:`train_ppo` -- one plain training loop over a gymnasium vector env (``Box`` or ``Dict``
   observations, ``Box`` actions), with an actor-critic from :mod:`flatland_tools.agents.networks`.
 
-Autoreset and truncation are handled in :mod:`flatland_tools.agents.rollout` (SAME_STEP preferred,
-NEXT_STEP supported, DISABLED refused); the pure functions live in :mod:`flatland_tools.agents.ppo_math`.
+Autoreset and truncation are handled in :mod:`flatland_tools.agents.ppo.rollout` (SAME_STEP preferred,
+NEXT_STEP supported, DISABLED refused); the pure functions live in :mod:`flatland_tools.agents.ppo.update`.
 Both are re-exported here.
 """
 
@@ -25,8 +25,14 @@ import torch
 from torch import nn
 
 from flatland_tools.agents.buffers import RolloutBuffer, obs_to_tensor
-from flatland_tools.agents.ppo_math import compute_gae, masked_mean, ppo_loss
-from flatland_tools.agents.rollout import RolloutCarry, autoreset_mode, collect_rollout, make_vec_env, seeded_generator
+from flatland_tools.agents.ppo.rollout import (
+    RolloutCarry,
+    autoreset_mode,
+    collect_rollout,
+    make_vec_env,
+    seeded_generator,
+)
+from flatland_tools.agents.ppo.update import compute_gae, masked_mean, ppo_loss
 
 __all__ = [
     "PPOConfig",

@@ -1,5 +1,5 @@
 """Building the PyBullet scene: seat heights, the arm plane, friction coefficients, and the table,
-walls, arms and free bodies (see `pybullet_backend`'s docstring for the engine choices).
+walls, arms and free bodies (see `backend`'s docstring for the engine choices).
 
 A mixin of `PybulletBackend`: its methods read the attributes `PybulletBackend.__init__` sets
 (``spec``, ``options``, ``_p``, ``_dt``, ``_free``, ``_magnets``, ``_heights``, ``_arm_z``, ``_mu``)."""
@@ -10,9 +10,9 @@ import math
 
 import pybullet as p
 
-from flatland_tools.backends import pybullet_shapes as shapes
 from flatland_tools.backends.base import Pair
-from flatland_tools.backends.pybullet_client import LINK, NO_ROTATION, TABLE, TARGET, TOOL, WALL
+from flatland_tools.backends.pybullet import shapes
+from flatland_tools.backends.pybullet.client import LINK, NO_ROTATION, TABLE, TARGET, TOOL, WALL
 from flatland_tools.spec import layout
 from flatland_tools.spec.scene import ArmSpec
 

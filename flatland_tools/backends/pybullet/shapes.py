@@ -1,4 +1,4 @@
-"""PyBullet shape helpers for `pybullet_backend`: yaw quaternions, colours, box inertia, compound
+"""PyBullet shape helpers for `backend`: yaw quaternions, colours, box inertia, compound
 shapes (`Parts`) and the magnet discs' triangle fan. No world state lives here."""
 
 from __future__ import annotations

@@ -37,15 +37,9 @@ import numpy as np
 import torch
 
 from flatland_tools.agents.config import PROFILES, HRLConfig, profile_config
-from flatland_tools.agents.curiosity import NoveltyBonus
-from flatland_tools.agents.ddqn import DDQNAgent
 from flatland_tools.agents.devices import resolve_device
-from flatland_tools.agents.masks import holds_in_all, macro_step_mask
-from flatland_tools.agents.overlapped_ppo import OverlappedPPO
-from flatland_tools.agents.plan_following import PlanFollowing
-from flatland_tools.agents.planning import Node
-from flatland_tools.agents.ppo import PPOConfig, make_vec_env, train_ppo
-from flatland_tools.agents.workers import (
+from flatland_tools.agents.hierarchy.plan_following import PlanFollowing
+from flatland_tools.agents.hierarchy.workers import (
     StateKeyPolicy,
     Worker,
     act_greedy,
@@ -53,6 +47,12 @@ from flatland_tools.agents.workers import (
     make_worker_net,
     run_worker,
 )
+from flatland_tools.agents.manager.curiosity import NoveltyBonus
+from flatland_tools.agents.manager.ddqn import DDQNAgent
+from flatland_tools.agents.manager.masks import holds_in_all, macro_step_mask
+from flatland_tools.agents.manager.planning import Node
+from flatland_tools.agents.ppo.overlapped import OverlappedPPO
+from flatland_tools.agents.ppo.train import PPOConfig, make_vec_env, train_ppo
 from flatland_tools.spec.layout_ranges import TRAINING
 from flatland_tools.world import GOAL, RELEASE, MacroStep, World, WorldState
 

@@ -1,4 +1,4 @@
-"""The PyBullet physics client of `pybullet_backend` (`_Client`, one per backend) and the engine
+"""The PyBullet physics client of `backend` (`_Client`, one per backend) and the engine
 constants its modules share: collision groups and the identity quaternion."""
 
 from __future__ import annotations

@@ -1,0 +1,3 @@
+"""The hierarchy: the trainer that joins manager and workers (`trainer`, `workers`, `plan_following`),
+state-to-pixel distillation (`distill`), checkpoints, evaluation, and the unattended pipeline of
+``flatland-train`` (`pipeline`)."""
