@@ -6,7 +6,10 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
+
+if TYPE_CHECKING:
+    from flatland_tools.agents.config import HRLConfig
 
 BACKENDS = ("pymunk", "pybullet")
 INPUTS = ("vision+proprio", "vision", "state")
@@ -35,7 +38,7 @@ def setting(args: argparse.Namespace, name: str) -> Any:
     return DEFAULTS[name] if value is None else value
 
 
-def default_out(args: argparse.Namespace, config: Any | None = None) -> Path:
+def default_out(args: argparse.Namespace, config: HRLConfig | None = None) -> Path:
     """``runs/<profile>-<inputs>-s<seed>`` (the config's inputs and seed, if given)."""
     inputs = (config.inputs if config is not None else setting(args, "inputs")).replace("+", "_")
     seed = config.seed if config is not None else setting(args, "seed")
@@ -73,7 +76,7 @@ def flag_overrides(args: argparse.Namespace, settings: dict[str, Any]) -> dict[s
     return out
 
 
-def check_device(config: Any) -> None:
+def check_device(config: HRLConfig) -> None:
     """Exit 2 (one ``error:`` line) unless this machine has the device `config` asks for."""
     from flatland_tools.agents.devices import resolve_device
 
@@ -83,7 +86,7 @@ def check_device(config: Any) -> None:
         fail(f"{exc}; pass --device auto or --device cpu")
 
 
-def resolve_config(args: argparse.Namespace) -> Any:
+def resolve_config(args: argparse.Namespace) -> HRLConfig:
     """A new run's `HRLConfig`: the profile's, then --config's fields, then the flags; exit 2 naming
     the field on an unknown field or a value out of range."""
     from flatland_tools.agents.config import deep_merge, profile_config

@@ -8,8 +8,9 @@ import argparse
 import atexit
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from flatland_tools.cli.common import (
     check_device,
@@ -22,16 +23,26 @@ from flatland_tools.cli.common import (
     resolve_config,
 )
 
+if TYPE_CHECKING:
+    from flatland_tools.agents.config import HRLConfig
+    from flatland_tools.agents.hierarchy.pipeline import StageLog
+    from flatland_tools.agents.hierarchy.trainer import HRLTrainer
+    from flatland_tools.runs import RunLock
+
+T = TypeVar("T")
+
 FIXED_ON_RESUME = ("scene", "inputs", "backend", "seed", "ddqn")
 """Config fields a resumed run keeps: its networks, world, seeds and built manager depend on them."""
 
 
-HELD_LOCKS: list[Any] = []
+HELD_LOCKS: list[RunLock] = []
 """The run-directory locks this process holds (`release_locks` at the end of a command)."""
 
 
-def take_lock(out: Path, runs: Any) -> None:
+def take_lock(out: Path) -> None:
     """Become the one writer of `out` until `release_locks` (`runs.RunLock`), or exit 2."""
+    from flatland_tools import runs
+
     try:
         lock = runs.RunLock(out).acquire()
     except runs.RunLockedError as exc:
@@ -45,11 +56,13 @@ def release_locks() -> None:
         HELD_LOCKS.pop().release()
 
 
-def start_run_dir(out: Path, config: Any, runs: Any, **origin: Any) -> None:
+def start_run_dir(out: Path, config: HRLConfig, **origin: str) -> None:
     """Create `out` as this process's run directory: the lock, the scene's own copy, ``config.json``."""
+    from flatland_tools import runs
+
     out.mkdir(parents=True, exist_ok=True)
-    take_lock(out, runs)
-    _refuse_existing(out, runs)  # a trainer that started on the same --out a moment ago
+    take_lock(out)
+    _refuse_existing(out)  # a trainer that started on the same --out a moment ago
     digest = runs.store_scene(out, config.scene)
     runs.write_json(out / runs.CONFIG, {**config.to_dict(), **origin, "scene_sha256": digest})
     if not origin.get("baseline"):
@@ -58,12 +71,14 @@ def start_run_dir(out: Path, config: Any, runs: Any, **origin: Any) -> None:
         StageLog().write(out)  # resumable from here on, even if killed during its first decision
 
 
-def _refuse_existing(out: Path, runs: Any) -> None:
+def _refuse_existing(out: Path) -> None:
+    from flatland_tools import runs
+
     if (out / "stage.json").exists() or (out / runs.CHECKPOINT).exists() or (out / runs.CONFIG).exists():
         fail(f"{out} already holds a run; pass --resume to continue it or choose another --out")
 
 
-def new_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Any, Path]:
+def new_run(args: argparse.Namespace) -> tuple[HRLConfig, HRLTrainer, Path]:
     """(run config, hierarchy trainer, run directory) of a new run; the directory is created only
     after the config, the scene and the trainer were built."""
     from flatland_tools.agents.hierarchy.pipeline import hierarchy_config
@@ -73,21 +88,22 @@ def new_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Any, Path]:
     check_scene(config.scene)
     check_device(config)
     out: Path = args.out or default_out(args, config)
-    _refuse_existing(out, runs)
+    _refuse_existing(out)
     trainer = _build(HRLTrainer, hierarchy_config(config))
-    teacher = reused_teacher(config, runs) if config.pipeline.teacher_from else None
-    start_run_dir(out, config, runs)
+    teacher = reused_teacher(config) if config.pipeline.teacher_from else None
+    start_run_dir(out, config)
     if teacher is not None:
-        trainer = adopt_teacher(out, config, teacher, runs)
+        trainer = adopt_teacher(out, config, teacher)
     return config, trainer, out
 
 
 TEACHER_STAGES = ("discover", "polish", "practice")
 
 
-def reused_teacher(config: Any, runs: Any) -> tuple[Path, Any, str]:
+def reused_teacher(config: HRLConfig) -> tuple[Path, StageLog, str]:
     """(source run, its stage log, its teacher checkpoint name) of ``pipeline.teacher_from``; exit 2
     unless that run finished its teacher's stages with this run's seed and hierarchy settings."""
+    from flatland_tools import runs
     from flatland_tools.agents.hierarchy.pipeline import TEACHER, StageLog, hierarchy_config
 
     source = Path(config.pipeline.teacher_from)
@@ -99,7 +115,7 @@ def reused_teacher(config: Any, runs: Any) -> tuple[Path, Any, str]:
         fail(f"pipeline.teacher_from {source}: {exc}")
     if not all(s in stages.finished for s in TEACHER_STAGES):
         fail(f"pipeline.teacher_from {source} has not finished its teacher's stages {list(TEACHER_STAGES)}")
-    theirs, ours = hierarchy_config(run_config(source, runs)).to_dict(), hierarchy_config(config).to_dict()
+    theirs, ours = hierarchy_config(run_config(source)).to_dict(), hierarchy_config(config).to_dict()
     differ = sorted(k for k in ours if k not in ("pipeline", "inputs", "device") and ours[k] != theirs.get(k))
     if differ:
         fail(f"pipeline.teacher_from {source} was trained with other settings: {', '.join(differ)}")
@@ -107,8 +123,9 @@ def reused_teacher(config: Any, runs: Any) -> tuple[Path, Any, str]:
     return source, stages, name
 
 
-def adopt_teacher(out: Path, config: Any, teacher: tuple[Path, Any, str], runs: Any) -> Any:
+def adopt_teacher(out: Path, config: HRLConfig, teacher: tuple[Path, StageLog, str]) -> HRLTrainer:
     """Start run `out` at distillation with the teacher of `teacher` (see `reused_teacher`)."""
+    from flatland_tools import runs
     from flatland_tools.agents.hierarchy.checkpoint import load_trainer
     from flatland_tools.agents.hierarchy.pipeline import StageLog
 
@@ -127,15 +144,16 @@ def adopt_teacher(out: Path, config: Any, teacher: tuple[Path, Any, str], runs: 
     return load_trainer(state, f"checkpoint {out / runs.CHECKPOINT}")
 
 
-def _build(make: Any, *args: Any) -> Any:
+def _build(make: Callable[..., T], *args: object) -> T:
     try:
         return make(*args)
     except (ValueError, TypeError, KeyError) as exc:
         fail(f"cannot build the run: {exc}")
 
 
-def run_config(out: Path, runs: Any) -> Any:
+def run_config(out: Path) -> HRLConfig:
     """The `HRLConfig` recorded in ``out/config.json``; exit 2 if it is missing or damaged."""
+    from flatland_tools import runs
     from flatland_tools.agents.config import HRLConfig
     from flatland_tools.agents.flat import RUN_ONLY_KEYS
 
@@ -148,17 +166,18 @@ def run_config(out: Path, runs: Any) -> Any:
         fail(f"cannot resume {out}: {out / runs.CONFIG} is damaged ({exc}); start a new run")
 
 
-def resume_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Any, Path]:
+def resume_run(args: argparse.Namespace) -> tuple[HRLConfig, HRLTrainer, Path]:
     """(run config, trainer at the stage in progress, run directory) of the run in --out; exit 2 if
     an explicit --backend, --inputs, --scene or --seed differs from the run's."""
+    from flatland_tools import runs
     from flatland_tools.agents.flat import RUN_ONLY_KEYS
     from flatland_tools.agents.hierarchy.checkpoint import merge_config
 
     out: Path = args.out or default_out(args)
     if not (out / "stage.json").is_file():
         fail(f"cannot resume: {out} holds no pipeline run (no stage.json); start one without --resume")
-    take_lock(out, runs)
-    config = run_config(out, runs)
+    take_lock(out)
+    config = run_config(out)
     from flatland_tools.agents.hierarchy.pipeline import StageLog
 
     try:
@@ -179,7 +198,7 @@ def resume_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Any, Path]:
         history = [*recorded.get("resumed_with", []), {"config": str(args.config), "fields": overrides}]
         origin = {k: v for k, v in recorded.items() if k in RUN_ONLY_KEYS and k != "resumed_with"}
         runs.write_json(out / runs.CONFIG, {**config.to_dict(), **origin, "resumed_with": history})
-    trainer = _resumed_trainer(out, config, runs)
+    trainer = _resumed_trainer(out, config)
     if overrides:
         from flatland_tools.agents.hierarchy.checkpoint import trainer_state_dict
 
@@ -190,8 +209,9 @@ def resume_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Any, Path]:
     return config, trainer, out
 
 
-def _resumed_trainer(out: Path, config: Any, runs: Any) -> Any:
+def _resumed_trainer(out: Path, config: HRLConfig) -> HRLTrainer:
     """The trainer at `out`'s last checkpoint, or a new one if the run stopped before its first."""
+    from flatland_tools import runs
     from flatland_tools.agents.hierarchy.checkpoint import load_trainer
     from flatland_tools.agents.hierarchy.pipeline import StageLog, hierarchy_config
     from flatland_tools.agents.hierarchy.trainer import HRLTrainer
@@ -206,7 +226,9 @@ def _resumed_trainer(out: Path, config: Any, runs: Any) -> Any:
         fail(f"cannot resume: {exc}")
 
 
-def _merged(args: argparse.Namespace, config: Any, overrides: dict[str, Any], merge: Any) -> Any:
+def _merged(
+    args: argparse.Namespace, config: HRLConfig, overrides: dict[str, Any], merge: Callable[..., HRLConfig]
+) -> HRLConfig:
     """`config` with `overrides` merged in; exit 2 if they change a `FIXED_ON_RESUME` field."""
     current = config.to_dict()
     try:
@@ -223,9 +245,10 @@ def _merged(args: argparse.Namespace, config: Any, overrides: dict[str, Any], me
         fail(f"--config {args.config}: {exc}")
 
 
-def init_from_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Any, Path]:
+def init_from_run(args: argparse.Namespace) -> tuple[HRLConfig, HRLTrainer, Path]:
     """A new run whose hierarchy starts from --init-from's (see `init_trainer_from`): the source run's
     config with this command's --profile, --config and flags applied."""
+    from flatland_tools import runs
     from flatland_tools.agents.hierarchy.checkpoint import HRL_FORMAT, init_trainer_from, merge_config
     from flatland_tools.agents.hierarchy.pipeline import TEACHER, hierarchy_config
     from flatland_tools.agents.hierarchy.trainer import PROFILES
@@ -240,7 +263,7 @@ def init_from_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Any, Path]:
         fail(f"--init-from {source}: {exc}")
     if state.get("format") != HRL_FORMAT or not isinstance(state.get("config"), dict):
         fail(f"--init-from {source} holds a {state.get('format')!r} checkpoint, not a hierarchical ({HRL_FORMAT}) one")
-    base = run_config(source, runs).to_dict() if (source / runs.CONFIG).is_file() else state["config"]
+    base = run_config(source).to_dict() if (source / runs.CONFIG).is_file() else state["config"]
     runs.name_recorded_scene(state, base["scene"])
     profile = PROFILES[args.profile] if args.profile is not None else {}
     try:
@@ -255,27 +278,28 @@ def init_from_run(args: argparse.Namespace, runs: Any) -> tuple[Any, Any, Path]:
     check_scene(config.scene)
     check_device(config)
     out: Path = args.out or Path("runs") / f"{source.name}-ft-{config.backend}"
-    _refuse_existing(out, runs)
+    _refuse_existing(out)
     try:
         trainer = init_trainer_from(state, hierarchy_config(config), f"checkpoint {source / name}")
     except (ValueError, KeyError, TypeError) as exc:
         fail(f"cannot start from {source}: {exc}")
-    start_run_dir(out, config, runs, init_from=str(source))
+    start_run_dir(out, config, init_from=str(source))
     return config, trainer, out
 
 
-def train_flat_baseline(args: argparse.Namespace, runs: Any) -> None:
+def train_flat_baseline(args: argparse.Namespace) -> None:
     """The flat PPO baseline with --budget env steps (default: the profile's hierarchy budget)."""
+    from flatland_tools import runs
     from flatland_tools.agents.flat import flat_checkpoint, train_flat
 
     config = resolve_config(args)
     check_scene(config.scene)
     check_device(config)
     out: Path = args.out or default_out(args, config).with_name(f"flat-{default_out(args, config).name}")
-    _refuse_existing(out, runs)
+    _refuse_existing(out)
     if (out / "flat_summary.json").exists():
         fail(f"{out} already holds a run; choose another --out")
-    start_run_dir(out, config, runs, baseline="flat")
+    start_run_dir(out, config, baseline="flat")
     result = train_flat(config, total_steps=config.pipeline.budget_steps, eval_episodes=config.pipeline.test_episodes)
     runs.save_checkpoint(out, flat_checkpoint(config, result.pop("net")))
     runs.write_json(out / "flat_summary.json", result)

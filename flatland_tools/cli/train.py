@@ -3,14 +3,20 @@ its stages, writing metrics, checkpoints, the stage record, the sequence and the
 
 from __future__ import annotations
 
+import argparse
 import signal
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from flatland_tools.cli.run_sources import init_from_run, new_run, release_locks, resume_run, train_flat_baseline
 from flatland_tools.cli.train_args import check_flags, train_parser
+
+if TYPE_CHECKING:
+    from flatland_tools.agents.config import HRLConfig
+    from flatland_tools.agents.hierarchy.pipeline import Pipeline
+    from flatland_tools.agents.hierarchy.trainer import HRLTrainer
 
 
 def train_main(argv: list[str] | None = None) -> None:
@@ -25,23 +31,21 @@ def train_main(argv: list[str] | None = None) -> None:
         signal.signal(signal.SIGTERM, previous)
 
 
-def _train(args: Any) -> None:
+def _train(args: argparse.Namespace) -> None:
     import torch
-
-    from flatland_tools import runs
 
     torch.set_num_threads(1)
     if args.baseline == "flat":
-        train_flat_baseline(args, runs)
+        train_flat_baseline(args)
         return
     if args.resume:
-        config, trainer, out = resume_run(args, runs)
+        config, trainer, out = resume_run(args)
     elif args.init_from is not None:
-        config, trainer, out = init_from_run(args, runs)
+        config, trainer, out = init_from_run(args)
     else:
-        config, trainer, out = new_run(args, runs)
+        config, trainer, out = new_run(args)
     torch.set_num_threads(max(1, config.torch_threads))
-    run_pipeline(config, trainer, out, args.resume, runs)
+    run_pipeline(config, trainer, out, args.resume)
 
 
 def _terminate(signum: int, frame: object) -> None:
@@ -49,11 +53,12 @@ def _terminate(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
 
-def run_pipeline(config: Any, trainer: Any, out: Path, resumed: bool, runs: Any) -> None:
+def run_pipeline(config: HRLConfig, trainer: HRLTrainer, out: Path, resumed: bool) -> None:
     """Every stage from the one the run is at, with a progress bar of manager decisions; Ctrl-C saves
     and exits 130 (``--resume`` goes on)."""
     from tqdm import tqdm
 
+    from flatland_tools import runs
     from flatland_tools.agents.hierarchy.pipeline import Pipeline
 
     log = runs.MetricsLog(out)
@@ -94,11 +99,13 @@ def run_pipeline(config: Any, trainer: Any, out: Path, resumed: bool, runs: Any)
         inner.close()
         bar.close()
         log.close()
-    write_outcome(trainer, pipeline, out, runs)
+    write_outcome(trainer, pipeline, out)
 
 
-def write_outcome(trainer: Any, pipeline: Any, out: Path, runs: Any) -> None:
+def write_outcome(trainer: HRLTrainer, pipeline: Pipeline, out: Path) -> None:
     """``sequence.json`` and ``summary.json`` of a finished run, and its result on the test layouts."""
+    from flatland_tools import runs
+
     sequence = [m.label for m in trainer.sequence()]
     runs.write_json(
         out / runs.SEQUENCE,
