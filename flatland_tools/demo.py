@@ -15,7 +15,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -24,6 +24,9 @@ from flatland_tools.envs import ManagerEnv
 from flatland_tools.oracle import t_tool_subtasks
 from flatland_tools.report.media import film_strip, write_animation, write_png
 from flatland_tools.world import MacroStep, PhysicsError
+
+if TYPE_CHECKING:
+    from flatland_tools.agents.hierarchy.trainer import HRLTrainer
 
 RENDERS = ("human", "gif", "mp4")
 CAMERAS = ("schematic", "native")
@@ -70,7 +73,7 @@ def oracle_player(scene: str, backend: str) -> Player:
     return Player("scripted oracle", scene, backend, "state", sequence, None, 300, groups, spec.physics.control_dt)
 
 
-def agent_player(trainer: Any, name: str, backend: str | None = None) -> Player:
+def agent_player(trainer: HRLTrainer, name: str, backend: str | None = None) -> Player:
     """A trained hierarchy (`HRLTrainer`): its sequence, run by its learned workers; `backend`
     (default: the one it trained on) may differ (zero-shot transfer)."""
     from flatland_tools.agents.hierarchy.evaluate import LearnedWorker, subtask_groups

@@ -24,6 +24,7 @@ import socket
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -351,7 +352,7 @@ def name_recorded_scene(state: dict[str, Any], recorded: str) -> None:
         config["scene"] = recorded
 
 
-def run_scene(run_dir: Path, scene: str, warn: Any = None) -> str:
+def run_scene(run_dir: Path, scene: str, warn: Callable[[str], object] | None = None) -> str:
     """The scene a run simulates: its own copy ``RUN_DIR/scene.json`` when there is one (with a
     warning through `warn` if `scene`, the original, now has other content), else `scene`."""
     from flatland_tools.spec import resolve_scene

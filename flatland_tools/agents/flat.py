@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import torch
 
@@ -50,7 +51,7 @@ def make_tool_env(
     return FrameStackImage(env, config.frame_stack) if config.inputs != "state" else env
 
 
-def make_flat_net(config: HRLConfig, env: Any) -> tuple[torch.nn.Module, torch.nn.Module]:
+def make_flat_net(config: HRLConfig, env: gym.Env) -> tuple[torch.nn.Module, torch.nn.Module]:
     """(network, policy): an MLP (wrapped to read ``obs["state"]``) for ``inputs="state"``, else the
     paper's Fig. 3 network, which is its own policy."""
     if config.inputs == "state":
@@ -150,7 +151,7 @@ def load_flat_policy(run_dir: Path, state: dict[str, Any] | None = None, device:
     return FlatPolicy(config, net, policy)
 
 
-def _run_episode(env: Any, policy: torch.nn.Module, seed: int) -> tuple[bool, int]:
+def _run_episode(env: gym.Env, policy: torch.nn.Module, seed: int) -> tuple[bool, int]:
     """(success, control steps) of one greedy episode on the layout of `seed`."""
     obs, _ = env.reset(seed=seed)
     steps, done, info = 0, False, {}

@@ -6,10 +6,14 @@ import argparse
 import os
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from flatland_tools.cli.common import BACKENDS, check_scene, fail
 from flatland_tools.spec.layout_ranges import TEST
+
+if TYPE_CHECKING:
+    from flatland_tools.agents.hierarchy.trainer import HRLTrainer
+    from flatland_tools.demo import Player
 
 PRETRAINED = "pretrained"
 NO_DISPLAY_DRIVERS = ("dummy",)
@@ -124,7 +128,7 @@ def _check_args(args: argparse.Namespace) -> None:
             fail(f"--render human needs a display, but {problem}; use --render gif or --render mp4 to write videos")
 
 
-def _player(args: argparse.Namespace) -> Any:
+def _player(args: argparse.Namespace) -> Player:
     """The `Player` of the flags: the oracle, a run's agent or a pretrained one (exit 2 if it cannot load)."""
     from flatland_tools.demo import agent_player, oracle_player
 
@@ -140,7 +144,7 @@ def _player(args: argparse.Namespace) -> Any:
     return agent_player(trainer, name, backend)
 
 
-def _load_agent(agent: str) -> tuple[Any, str]:
+def _load_agent(agent: str) -> tuple[HRLTrainer, str]:
     """The `HRLTrainer` and display name of ``--agent`` (``pretrained``, a pretrained .pt file or a run)."""
     from flatland_tools.pretrained import AGENT, load_pretrained
 
@@ -154,7 +158,7 @@ def _load_agent(agent: str) -> tuple[Any, str]:
         fail(f"--agent {agent}: {exc} (--agent takes {what})")
 
 
-def load_run_agent(run_dir: Path) -> Any:
+def load_run_agent(run_dir: Path) -> HRLTrainer:
     """The final agent (`HRLTrainer`) of a hierarchical run, playing the run's own copy of its scene;
     ``RunDirError``/``ValueError`` say what is wrong."""
     from flatland_tools import runs
@@ -171,7 +175,7 @@ def load_run_agent(run_dir: Path) -> Any:
     return trainer
 
 
-def _out_dir(args: argparse.Namespace, player: Any) -> Path:
+def _out_dir(args: argparse.Namespace, player: Player) -> Path:
     """``--out``, or its default; exit 2 if it lies inside the agent's run directory."""
     if args.agent is None:
         return args.out or Path("runs/oracle-demo")
@@ -218,7 +222,7 @@ def _use_display(backend: str) -> None:
         os.environ["SDL_VIDEODRIVER"] = driver
 
 
-def _run(args: argparse.Namespace, player: Any, out: Path | None) -> None:
+def _run(args: argparse.Namespace, player: Player, out: Path | None) -> None:
     """Play, printing one line per episode and a summary; exit 2 for what the flags ask but this
     machine cannot do (a missing package)."""
     from flatland_tools.demo import WindowClosed, oracle_demo, play

@@ -11,14 +11,17 @@ in this folder for the agent that ships now.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from flatland_tools.agents.hierarchy.trainer import HRLTrainer
 
 FOLDER = Path(__file__).resolve().parent
 AGENT = FOLDER / "agent.pt"
 """The shipped agent's file."""
 
 
-def load_pretrained(path: str | Path | None = None, device: str = "auto") -> Any:
+def load_pretrained(path: str | Path | None = None, device: str = "auto") -> HRLTrainer:
     """The `HRLTrainer` of a pretrained-agent file (default: the shipped `AGENT`) on `device` (``auto``,
     ``cpu``, ``cuda[:N]``); ``ValueError`` naming the file if it is missing, corrupt or does not fit
     its scene."""
@@ -27,7 +30,7 @@ def load_pretrained(path: str | Path | None = None, device: str = "auto") -> Any
     return load(Path(path) if path is not None else AGENT, device)
 
 
-def pretrained_state(trainer: Any, source: dict[str, Any], dtype: str = "float16") -> dict[str, Any]:
+def pretrained_state(trainer: HRLTrainer, source: dict[str, Any], dtype: str = "float16") -> dict[str, Any]:
     """The content of a pretrained-agent file for `trainer` (see `weights.pretrained_state`)."""
     from flatland_tools.pretrained.weights import pretrained_state as make
 

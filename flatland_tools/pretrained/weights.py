@@ -19,9 +19,12 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
+
+if TYPE_CHECKING:
+    from flatland_tools.agents.hierarchy.trainer import HRLTrainer
 
 PRETRAINED_FORMAT = "flatland_tools.pretrained/1"
 DTYPES = {"float16": torch.float16, "float32": torch.float32}
@@ -38,7 +41,7 @@ def _acting_weights(net: torch.nn.Module, dtype: torch.dtype) -> dict[str, torch
     }
 
 
-def _sequence_workers(trainer: Any, labels: list[str]) -> list[str]:
+def _sequence_workers(trainer: HRLTrainer, labels: list[str]) -> list[str]:
     """Keys of the trainer's workers that carry out `labels` from the root, at the abstract states the
     sequence passes through (a node-specific drag worker only where the sequence drags)."""
     from flatland_tools.agents.hierarchy.distill import sequence_worker_keys
@@ -48,7 +51,7 @@ def _sequence_workers(trainer: Any, labels: list[str]) -> list[str]:
     return keys or [key for key in trainer.workers if key.partition(" @ ")[0] in wanted]
 
 
-def pretrained_state(trainer: Any, source: dict[str, Any], dtype: str = "float16") -> dict[str, Any]:
+def pretrained_state(trainer: HRLTrainer, source: dict[str, Any], dtype: str = "float16") -> dict[str, Any]:
     """The content of a pretrained-agent file for `trainer` (an `HRLTrainer` with state inputs);
     `source` (primitives) says where it came from. ``ValueError`` for pixel inputs or an unknown `dtype`."""
     if dtype not in DTYPES:
@@ -86,7 +89,7 @@ def read_pretrained(path: Path) -> dict[str, Any]:
     return state
 
 
-def load_pretrained(path: Path, device: str = "auto") -> Any:
+def load_pretrained(path: Path, device: str = "auto") -> HRLTrainer:
     """An `HRLTrainer` that acts as the file's agent on `device` (``auto``, ``cpu``, ``cuda[:N]``): its
     workers' acting weights (float32), its manager's Q-network, and ``sequence()`` returning the
     file's sequence. ``ValueError`` naming `path` if the file is missing, corrupt, or its weights do

@@ -26,12 +26,15 @@ import shlex
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from flatland_tools import runs
 from flatland_tools.spec.layout_ranges import TEST
+
+if TYPE_CHECKING:
+    from flatland_tools.agents.hierarchy.trainer import HRLTrainer
 
 
 class RandomWorker:
@@ -213,7 +216,7 @@ def _load_run(run_dir: Path, flat_only: bool, taken: set[str], device: str = "au
     return LoadedRun(run_dir, name, trainer.config, trainer=trainer)
 
 
-def _load_hierarchical(run_dir: Path, state: dict[str, Any], device: str = "auto") -> Any:
+def _load_hierarchical(run_dir: Path, state: dict[str, Any], device: str = "auto") -> HRLTrainer:
     """The `HRLTrainer` of a hierarchical checkpoint, after checking it against ``config.json``."""
     from flatland_tools.agents.hierarchy.checkpoint import check_format, load_trainer, shape_mismatch, trained_with
 

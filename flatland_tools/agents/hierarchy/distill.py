@@ -28,7 +28,7 @@ import copy
 import multiprocessing
 import os
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
 from typing import Any
@@ -110,7 +110,9 @@ class _Dataset:
         self.pos = (self.pos + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
 
-    def minibatches(self, batch_size: int, generator: torch.Generator, samples: int | None = None) -> Any:
+    def minibatches(
+        self, batch_size: int, generator: torch.Generator, samples: int | None = None
+    ) -> Iterator[tuple[dict[str, torch.Tensor], torch.Tensor]]:
         """Minibatches of a random order of the data, `samples` in all (default: every sample once;
         more than the data set holds: several passes). The order is drawn on the CPU (`generator`), so
         it is the same on every device."""
@@ -248,7 +250,7 @@ def distill_trainer(
     teacher: HRLTrainer,
     inputs: str,
     dcfg: DistillConfig | None = None,
-    log: Any = print,
+    log: Callable[[str], object] = print,
     students: HRLTrainer | None = None,
 ) -> tuple[HRLTrainer, dict[str, Any]]:
     """A pixel-input `HRLTrainer` with the teacher's manager and distilled workers.

@@ -54,6 +54,7 @@ from flatland_tools.agents.manager.planning import Node
 from flatland_tools.agents.ppo.overlapped import OverlappedPPO
 from flatland_tools.agents.ppo.train import PPOConfig, make_vec_env, train_ppo
 from flatland_tools.spec.layout_ranges import TRAINING
+from flatland_tools.spec.scene import SceneSpec
 from flatland_tools.world import GOAL, RELEASE, MacroStep, World, WorldState
 
 __all__ = [  # the loop, and (re-exported) what a run is made of
@@ -366,7 +367,7 @@ class HRLTrainer(PlanFollowing):
                 callback(metrics)
 
 
-def _resolve(scene: str) -> Any:
+def _resolve(scene: str) -> SceneSpec:
     from flatland_tools.spec import resolve_scene
 
     return resolve_scene(scene)

@@ -45,7 +45,7 @@ class EndOnPhysicsError(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
 
-def make_subtask_env(config: HRLConfig, macro: MacroStep, pool: list[WorldState] | None) -> Any:
+def make_subtask_env(config: HRLConfig, macro: MacroStep, pool: list[WorldState] | None) -> gym.Env:
     """The worker's environment: `SubtaskEnv` (+ frame stack for images), a blown-up episode ending
     as a failure (`EndOnPhysicsError`)."""
     env = SubtaskEnv(
@@ -62,7 +62,7 @@ def make_subtask_env(config: HRLConfig, macro: MacroStep, pool: list[WorldState]
     return FrameStackImage(env, config.frame_stack) if config.inputs != "state" else env
 
 
-def make_worker_net(config: HRLConfig, env: Any) -> torch.nn.Module:
+def make_worker_net(config: HRLConfig, env: gym.Env) -> torch.nn.Module:
     """The paper's network for pixels (vision or vision+proprio); an MLP for the ``state`` input."""
     if config.inputs == "state":
         obs_dim = env.observation_space["state"].shape[0]
