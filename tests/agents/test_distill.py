@@ -15,7 +15,7 @@ from flatland_tools.agents.hierarchy.distill import (
 )
 from flatland_tools.agents.hierarchy.trainer import HRLTrainer, StateKeyPolicy, profile_config
 from flatland_tools.agents.networks import MLPActorCritic
-from flatland_tools.world import MacroStep
+from flatland_tools.world import MacroStep, PhysicsError, World
 
 
 def test_imitation_loss_by_hand() -> None:
@@ -135,3 +135,19 @@ def test_own_start_states_are_the_states_the_students_sequence_reaches() -> None
     assert list(states) == [trainer.root] and len(states[trainer.root]) == 3
     again = own_start_states(trainer, episodes=3, seed=7)[trainer.root]
     assert [s.backend.poses.tolist() for s in again] == [s.backend.poses.tolist() for s in states[trainer.root]]
+
+
+def test_own_start_states_end_an_episode_whose_physics_blows_up(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A student that throws a body (`PhysicsError`) fails its macro-step there, as in evaluation:
+    the states reached before it are kept and the next episode starts as usual."""
+    trainer = HRLTrainer(profile_config("smoke", inputs="vision", worker_max_steps=10))
+    reach = MacroStep("pair", "right.hand", "crossbar.0")
+    trainer.worker(reach, trainer.root)
+    trainer.sequence = lambda: [reach, MacroStep("release", "right")]  # type: ignore[method-assign]
+
+    def blow_up(self: World, commands: np.ndarray) -> None:
+        raise PhysicsError("thrown")
+
+    monkeypatch.setattr(World, "step", blow_up)
+    states = own_start_states(trainer, episodes=3, seed=7)
+    assert list(states) == [trainer.root] and len(states[trainer.root]) == 3
