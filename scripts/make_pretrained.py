@@ -161,7 +161,8 @@ buffer or start-state pools. `torch.load(path, weights_only=True)` reads it;
 ## Where the shipped file came from
 
 - checkpoint `{src["checkpoint"]}` of its run (stage `{src.get("stage")}`)
-- scene `{src["scene"]}`, backend `{src["backend"]}`, seed {src["seed"]}, {src["env_steps"]:,} env steps
+- scene `{src["scene"]}`, backend `{src["backend"]}`, {src["env_steps"]:,} env steps (its whole config is in `agent.pt`;
+  which run it was: docs/experiments.md)
 - sequence: {" | ".join(f"`{label}`" for label in state["sequence"])}
 - success of the run's agent: {test_text}; validation {src.get("validation_success")}
 {note_text}
