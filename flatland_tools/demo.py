@@ -23,7 +23,7 @@ from flatland_tools import runs
 from flatland_tools.envs import ManagerEnv
 from flatland_tools.oracle import t_tool_subtasks
 from flatland_tools.report.media import film_strip, write_animation, write_png
-from flatland_tools.world import MacroStep, PhysicsError
+from flatland_tools.world import MacroStep
 
 if TYPE_CHECKING:
     from flatland_tools.agents.hierarchy.trainer import HRLTrainer
@@ -117,13 +117,11 @@ def play_episode(
     record: list[dict[str, Any]] = []
     blew_up = False
     for macro in player.sequence:
-        try:
-            _, _, terminated, truncated, info = env.step(index[macro])
-        except PhysicsError as exc:  # the physics blew up: the episode fails there
-            record.append({"macro_step": macro.label, "success": False, "steps": 0, "physics_error": str(exc)})
-            blew_up = True
-            break
+        _, _, terminated, truncated, info = env.step(index[macro])
         record.append({"macro_step": macro.label, "success": info["macro_success"], "steps": info["primitive_steps"]})
+        if "physics_error" in info:  # the physics blew up: the episode fails there
+            record[-1]["physics_error"] = info["physics_error"]
+            blew_up = True
         if terminated or truncated or not info["macro_success"]:
             break
     return {

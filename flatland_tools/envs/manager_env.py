@@ -4,7 +4,9 @@ Each action picks a macro-step; a worker policy (default: the scripted oracle) t
 primitive commands until the macro-step succeeds or its step cap is hit. The observation is the
 connection status of every compatible magnet pair plus target-in-goal. Reward is the goal reward
 only (novelty bonuses belong to the agent). ``info["primitive_steps"]`` is the number of control
-steps the macro-step took, for an SMDP discount ``gamma ** primitive_steps``.
+steps the macro-step took, for an SMDP discount ``gamma ** primitive_steps``. A macro-step whose
+physics blows up (`PhysicsError`) fails and truncates the episode, ``info["physics_error"]`` holding
+the message; the next call must be ``reset``.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from gymnasium import spaces
 
 from flatland_tools.envs.tool_env import FlatlandEnv
 from flatland_tools.spec.errors import short
-from flatland_tools.world import RELEASE, MacroStep, World
+from flatland_tools.world import RELEASE, MacroStep, PhysicsError, World
 
 Observe = Callable[[], dict[str, np.ndarray]]
 
@@ -96,7 +98,13 @@ class ManagerEnv(FlatlandEnv):
             top = self.action_space.n - 1
             raise ValueError(f"manager action must be an integer in [0, {top}], got {short(action)}")
         macro = self.macro_steps[int(action)]
-        steps = self.run_macro_step(macro)
+        try:
+            steps = self.run_macro_step(macro)
+        except PhysicsError as exc:
+            self._macro_count += 1
+            self._end_step(False, True)
+            info = {**self._info(macro, False, 0), "is_success": False, "physics_error": str(exc)}
+            return self._obs(), 0.0, False, True, info
         self._macro_count += 1
         success = self.world.success(macro)
         done = self.world.target_in_goal()

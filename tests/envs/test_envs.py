@@ -5,6 +5,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.error import ResetNeeded
 from gymnasium.utils.env_checker import check_env
 
 import flatland_tools.envs as fenvs
@@ -139,4 +140,29 @@ def test_human_render_headless() -> None:
     env.reset(seed=0)
     env.step(np.zeros(6))
     env.close()
+    env.close()
+
+
+def test_manager_env_truncates_a_macro_step_whose_physics_blows_up(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A blown-up macro-step fails and ends the episode (no exception); reset starts a new one."""
+    from flatland_tools.envs.manager_env import ManagerEnv
+    from flatland_tools.world import RELEASE, PhysicsError, World
+
+    env = ManagerEnv(inputs="state")
+    env.reset(seed=0)
+    reach = next(i for i, m in enumerate(env.macro_steps) if m.kind != RELEASE)
+
+    def blow_up(self: World, commands: np.ndarray) -> None:
+        raise PhysicsError("thrown")
+
+    with monkeypatch.context() as patch:
+        patch.setattr(World, "step", blow_up)
+        _, reward, terminated, truncated, info = env.step(reach)
+    assert (reward, terminated, truncated) == (0.0, False, True)
+    assert info["physics_error"] == "thrown" and not info["macro_success"] and not info["is_success"]
+    with pytest.raises(ResetNeeded):
+        env.step(reach)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(reach)
+    assert "physics_error" not in info
     env.close()

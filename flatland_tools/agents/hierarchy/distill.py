@@ -44,7 +44,7 @@ from flatland_tools.agents.hierarchy.trainer import HRLConfig, HRLTrainer, Node,
 from flatland_tools.agents.processes import exit_with_parent
 from flatland_tools.envs.observation import Observer
 from flatland_tools.spec.layout_ranges import TRAINING
-from flatland_tools.world import RELEASE, MacroStep, PhysicsError, WorldState
+from flatland_tools.world import RELEASE, MacroStep, WorldState
 
 
 @dataclass
@@ -319,7 +319,7 @@ def own_start_states(trainer: HRLTrainer, episodes: int, seed: int) -> dict[Node
     """Run `trainer`'s sequence greedily with its own workers on `episodes` fresh layouts (seeds
     ``seed + i``) and keep, for each abstract state along the sequence, the world states reached there
     (until the first failed macro-step): the start states its next macro-step meets in evaluation.
-    A macro-step whose physics blows up (`PhysicsError`) fails there, as in evaluation."""
+    A macro-step whose physics blows up fails there (`ManagerEnv` truncates it), as in evaluation."""
     from flatland_tools.agents.hierarchy.evaluate import LearnedWorker, manager_env
 
     config, sequence = trainer.config, trainer.sequence()
@@ -330,10 +330,7 @@ def own_start_states(trainer: HRLTrainer, episodes: int, seed: int) -> dict[Node
         env.reset(seed=seed + episode)
         for macro in sequence:
             states.setdefault(env.world.abstract_state(), []).append(env.world.get_state())
-            try:
-                _, _, terminated, truncated, info = env.step(index[macro])
-            except PhysicsError:
-                break
+            _, _, terminated, truncated, info = env.step(index[macro])
             if not info["macro_success"] or terminated or truncated:
                 break
     env.close()

@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from flatland_tools.agents.hierarchy.trainer import HRLConfig, Worker, act_greedy
 from flatland_tools.envs import ManagerEnv, WorkerPolicy
-from flatland_tools.world import RELEASE, MacroStep, PhysicsError, World
+from flatland_tools.world import RELEASE, MacroStep, World
 
 
 def subtask_groups(sequence: list[MacroStep]) -> list[list[int]]:
@@ -154,11 +154,8 @@ def evaluate_sequence(
             for i in members:
                 for attempt in range(1 + retries):
                     before = env.world.abstract_state()
-                    try:
-                        _, _, terminated, truncated, info = env.step(index[sequence[i]])
-                    except PhysicsError as exc:  # the physics blew up: the episode fails there
-                        info = {"macro_success": False, "primitive_steps": 0, "physics_error": str(exc)}
-                        terminated, truncated, blew_up = False, True, True
+                    _, _, terminated, truncated, info = env.step(index[sequence[i]])
+                    blew_up = "physics_error" in info  # the episode fails there
                     taken += info["primitive_steps"]
                     record.append(
                         {
