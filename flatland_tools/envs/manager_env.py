@@ -98,14 +98,13 @@ class ManagerEnv(FlatlandEnv):
             top = self.action_space.n - 1
             raise ValueError(f"manager action must be an integer in [0, {top}], got {short(action)}")
         macro = self.macro_steps[int(action)]
+        self._macro_count += 1
         try:
             steps = self.run_macro_step(macro)
         except PhysicsError as exc:
-            self._macro_count += 1
             self._end_step(False, True)
             info = {**self._info(macro, False, 0), "is_success": False, "physics_error": str(exc)}
             return self._obs(), 0.0, False, True, info
-        self._macro_count += 1
         success = self.world.success(macro)
         done = self.world.target_in_goal()
         truncated = not done and (

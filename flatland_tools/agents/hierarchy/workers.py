@@ -22,7 +22,8 @@ from flatland_tools.world import MacroStep, PhysicsError, World, WorldState
 class EndOnPhysicsError(gym.Wrapper):
     """A training env whose physics blows up (`PhysicsError`: a body thrown or pushed through a
     wall) ends the episode as a truncated failure instead of ending the run; the next call must be
-    ``reset``. ``info["physics_error"]`` holds the message."""
+    ``reset``. ``info["physics_error"]`` holds the message. (`ManagerEnv` does the same itself, so
+    that its info keeps the macro-step's fields.)"""
 
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
