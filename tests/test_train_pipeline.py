@@ -169,6 +169,13 @@ def test_a_run_can_reuse_another_runs_teacher(tmp_path: Path, capsys: pytest.Cap
         for name, tensor in ours[key]["net"].items():
             assert torch.equal(tensor, theirs[key]["net"][name])
     assert runs.load_checkpoint(second)["config"]["inputs"] == "vision"
+    third = tmp_path / "v2"  # a pixel-only setting may differ from the teacher's run: the students get it
+    two_frames = _config(tmp_path, pipeline={"teacher_from": str(first)}, frame_stack=2)
+    train_main(_smoke(third, "--inputs", "vision", "--config", str(two_frames)))
+    students = runs.load_checkpoint(third)
+    assert students["config"]["frame_stack"] == 2
+    first_convs = [w["net"]["cnn.0.weight"] for w in students["workers"].values()]
+    assert first_convs and all(conv.shape[1] == 2 * 3 for conv in first_convs)  # 2 RGB frames
     other_seed = _config(tmp_path, pipeline={"teacher_from": str(first)}, seed=4)
     with pytest.raises(SystemExit):
         train_main(["--profile", "smoke", "--config", str(other_seed), "--out", str(tmp_path / "x")])

@@ -98,6 +98,8 @@ def new_run(args: argparse.Namespace) -> tuple[HRLConfig, HRLTrainer, Path]:
 
 
 TEACHER_STAGES = ("discover", "polish", "practice")
+PIXEL_ONLY = {"frame_stack", "camera"}
+"""Settings of pixel workers alone: a state teacher trained with other values can still be reused."""
 
 
 def reused_teacher(config: HRLConfig) -> tuple[Path, StageLog, str]:
@@ -116,7 +118,8 @@ def reused_teacher(config: HRLConfig) -> tuple[Path, StageLog, str]:
     if not all(s in stages.finished for s in TEACHER_STAGES):
         fail(f"pipeline.teacher_from {source} has not finished its teacher's stages {list(TEACHER_STAGES)}")
     theirs, ours = hierarchy_config(run_config(source)).to_dict(), hierarchy_config(config).to_dict()
-    differ = sorted(k for k in ours if k not in ("pipeline", "inputs", "device") and ours[k] != theirs.get(k))
+    ignored = {"pipeline", "inputs", "device"} | (PIXEL_ONLY if ours["inputs"] == "state" else set())
+    differ = sorted(k for k in ours if k not in ignored and ours[k] != theirs.get(k))
     if differ:
         fail(f"pipeline.teacher_from {source} was trained with other settings: {', '.join(differ)}")
     name = TEACHER if (source / TEACHER).is_file() else runs.CHECKPOINT
@@ -130,7 +133,11 @@ def adopt_teacher(out: Path, config: HRLConfig, teacher: tuple[Path, StageLog, s
     from flatland_tools.agents.hierarchy.pipeline import StageLog
 
     source, stages, name = teacher
-    runs.atomic_write_bytes(out / runs.CHECKPOINT, (source / name).read_bytes())
+    state = runs.load_checkpoint(source, name)
+    runs.name_recorded_scene(state, config.scene)
+    if config.inputs != "state":  # the students this run distils get its own pixel settings
+        state["config"].update({k: getattr(config, k) for k in PIXEL_ONLY})
+    runs.save_checkpoint(out, state)
     if (source / runs.METRICS).is_file():
         runs.atomic_write_bytes(out / runs.METRICS, (source / runs.METRICS).read_bytes())
     log = StageLog(
@@ -139,8 +146,6 @@ def adopt_teacher(out: Path, config: HRLConfig, teacher: tuple[Path, StageLog, s
         wall_s={s: stages.wall_s.get(s, 0.0) for s in TEACHER_STAGES},
     )
     log.write(out)
-    state = runs.load_checkpoint(out)
-    runs.name_recorded_scene(state, config.scene)
     return load_trainer(state, f"checkpoint {out / runs.CHECKPOINT}")
 
 
