@@ -148,7 +148,7 @@ class HRLConfig:
     restart_from_known: float = 0.5
     """Probability that a manager episode starts at a discovered node instead of the initial one."""
     frame_stack: int = 4
-    """Image frames a pixel worker sees at once."""
+    """Image frames a pixel worker sees at once (the paper: 4)."""
     eval_episodes: int = 100
     """Default episodes of ``flatland-eval`` for this run."""
     torch_threads: int = 1
@@ -379,6 +379,7 @@ PROFILES: dict[str, dict[str, Any]] = {
     "quick": {
         "iterations": 1500,
         **_PIPELINE_DISCOVERY,
+        "frame_stack": 2,  # the pixel students: half the training cost of 4 frames (docs/experiments.md)
         "ppo": {**_PPO_8_ENVS, "learning_rate": 1e-3},
         "ddqn": {"gamma": 0.999, "eps_decay_steps": 800, "eps_end": 0.1},
     },

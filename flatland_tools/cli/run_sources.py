@@ -135,8 +135,7 @@ def adopt_teacher(out: Path, config: HRLConfig, teacher: tuple[Path, StageLog, s
     source, stages, name = teacher
     state = runs.load_checkpoint(source, name)
     runs.name_recorded_scene(state, config.scene)
-    if config.inputs != "state":  # the students this run distils get its own pixel settings
-        state["config"].update({k: getattr(config, k) for k in PIXEL_ONLY})
+    state["config"].update({k: getattr(config, k) for k in PIXEL_ONLY})  # this run's, for its students
     runs.save_checkpoint(out, state)
     if (source / runs.METRICS).is_file():
         runs.atomic_write_bytes(out / runs.METRICS, (source / runs.METRICS).read_bytes())
