@@ -104,7 +104,8 @@ PIXEL_ONLY = {"frame_stack", "camera"}
 
 def reused_teacher(config: HRLConfig) -> tuple[Path, StageLog, str]:
     """(source run, its stage log, its teacher checkpoint name) of ``pipeline.teacher_from``; exit 2
-    unless that run finished its teacher's stages with this run's seed and hierarchy settings."""
+    unless that run finished its teacher's stages with this run's seed and hierarchy settings
+    (`PIXEL_ONLY` settings may differ when the teacher has state inputs)."""
     from flatland_tools import runs
     from flatland_tools.agents.hierarchy.pipeline import TEACHER, StageLog, hierarchy_config
 
