@@ -19,6 +19,8 @@ PLANS = ("ways_home", "greedy")
 INPUTS = ("vision+proprio", "vision", "state")
 BACKENDS = ("pymunk", "pybullet")
 CAMERAS = ("auto", "schematic", "native")
+PIXEL_ONLY_FIELDS = frozenset({"frame_stack", "camera"})
+"""`HRLConfig` fields that only pixel workers read (a state-input run ignores them)."""
 
 
 @dataclass
@@ -379,7 +381,7 @@ PROFILES: dict[str, dict[str, Any]] = {
     "quick": {
         "iterations": 1500,
         **_PIPELINE_DISCOVERY,
-        "frame_stack": 2,  # the pixel students: half the training cost of 4 frames (docs/experiments.md)
+        "frame_stack": 2,  # the pixel students see the last 2 frames (the paper: 4)
         "ppo": {**_PPO_8_ENVS, "learning_rate": 1e-3},
         "ddqn": {"gamma": 0.999, "eps_decay_steps": 800, "eps_end": 0.1},
     },

@@ -98,15 +98,14 @@ def new_run(args: argparse.Namespace) -> tuple[HRLConfig, HRLTrainer, Path]:
 
 
 TEACHER_STAGES = ("discover", "polish", "practice")
-PIXEL_ONLY = {"frame_stack", "camera"}
-"""Settings of pixel workers alone: a state teacher trained with other values can still be reused."""
 
 
 def reused_teacher(config: HRLConfig) -> tuple[Path, StageLog, str]:
     """(source run, its stage log, its teacher checkpoint name) of ``pipeline.teacher_from``; exit 2
     unless that run finished its teacher's stages with this run's seed and hierarchy settings
-    (`PIXEL_ONLY` settings may differ when the teacher has state inputs)."""
+    (`PIXEL_ONLY_FIELDS` may differ when the teacher has state inputs)."""
     from flatland_tools import runs
+    from flatland_tools.agents.config import PIXEL_ONLY_FIELDS
     from flatland_tools.agents.hierarchy.pipeline import TEACHER, StageLog, hierarchy_config
 
     source = Path(config.pipeline.teacher_from)
@@ -119,7 +118,7 @@ def reused_teacher(config: HRLConfig) -> tuple[Path, StageLog, str]:
     if not all(s in stages.finished for s in TEACHER_STAGES):
         fail(f"pipeline.teacher_from {source} has not finished its teacher's stages {list(TEACHER_STAGES)}")
     theirs, ours = hierarchy_config(run_config(source)).to_dict(), hierarchy_config(config).to_dict()
-    ignored = {"pipeline", "inputs", "device"} | (PIXEL_ONLY if ours["inputs"] == "state" else set())
+    ignored = {"pipeline", "inputs", "device"} | (PIXEL_ONLY_FIELDS if ours["inputs"] == "state" else set())
     differ = sorted(k for k in ours if k not in ignored and ours[k] != theirs.get(k))
     if differ:
         fail(f"pipeline.teacher_from {source} was trained with other settings: {', '.join(differ)}")
@@ -130,13 +129,14 @@ def reused_teacher(config: HRLConfig) -> tuple[Path, StageLog, str]:
 def adopt_teacher(out: Path, config: HRLConfig, teacher: tuple[Path, StageLog, str]) -> HRLTrainer:
     """Start run `out` at distillation with the teacher of `teacher` (see `reused_teacher`)."""
     from flatland_tools import runs
+    from flatland_tools.agents.config import PIXEL_ONLY_FIELDS
     from flatland_tools.agents.hierarchy.checkpoint import load_trainer
     from flatland_tools.agents.hierarchy.pipeline import StageLog
 
     source, stages, name = teacher
     state = runs.load_checkpoint(source, name)
     runs.name_recorded_scene(state, config.scene)
-    state["config"].update({k: getattr(config, k) for k in PIXEL_ONLY})  # this run's, for its students
+    state["config"].update({k: getattr(config, k) for k in PIXEL_ONLY_FIELDS})  # this run's, for its students
     runs.save_checkpoint(out, state)
     if (source / runs.METRICS).is_file():
         runs.atomic_write_bytes(out / runs.METRICS, (source / runs.METRICS).read_bytes())
