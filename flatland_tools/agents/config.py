@@ -37,8 +37,9 @@ class PipelineConfig:
     budget_steps: int = 5_000_000
     """Env steps the hierarchy's stages (discovery, polish, practice) may use in all; checked after
     every decision and every polish round, so one of those may pass it."""
-    discover_steps: int = 3_000_000
-    """Env steps discovery may use at most (the rest of `budget_steps` is polish's and practice's)."""
+    discover_steps: int = 5_000_000
+    """Env steps discovery may use at most (what it leaves of `budget_steps` is polish's and
+    practice's; discovery ends at the first way home)."""
     stop_at_way_home: bool = True
     """Discovery ends at the first decision that brings the target home (False: it runs all
     `HRLConfig.iterations` decisions, as the paper's training does)."""
