@@ -25,8 +25,8 @@ Pair = tuple[str, str]
 ESCAPE_MARGIN = 0.15
 """How far beyond the walls' outer faces a free body's centre may be before it has escaped, metres.
 A strong arm can press a tool a few centimetres into a wall for a step or two before the contact
-pushes it back (seen about once in 30,000 random control steps, at both the old and the new pymunk
-settings); 0.15 m past the outer face it has left the arena (tunnelled or thrown)."""
+pushes it back (about once in 30,000 random control steps); 0.15 m past the outer face it has
+left the arena (tunnelled or thrown)."""
 LINK_SLACK = 0.1
 """How much farther from its arm's base than full stretch a link centre may be, metres (pymunk's
 joints stretch ~3 cm under load at the default control step)."""

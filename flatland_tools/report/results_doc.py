@@ -17,7 +17,7 @@ from pathlib import Path
 from flatland_tools import runs
 
 SECTIONS: tuple[tuple[str, str], ...] = (
-    ("preregistered", "Pre-registered seeds on the test layouts: flatland-eval tables and figures"),
+    ("preregistered", "flatland-eval tables and figures of the runs in docs/eval/preregistered"),
 )
 """(eval folder name, section heading), in document order."""
 
