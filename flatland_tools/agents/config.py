@@ -52,8 +52,7 @@ class PipelineConfig:
     validation_episodes: int = 50
     """Validation layouts per measurement (`VALIDATION` range)."""
     target_success: float = 0.95
-    """A phase ends early once a validation measures at least this success (fraction); a worker
-    trained in a practice round trains until its training success reaches it (or stops improving)."""
+    """A phase ends early once a validation measures at least this success (fraction)."""
     ways_validated: int = 3
     """Ways home (best chained tallies first) measured at each validation; the best is kept."""
     distill_stages: int = 2

@@ -4,7 +4,6 @@ checkpoints round-trip with weights_only, and flatland-train writes a resumable 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -99,46 +98,6 @@ def test_training_goes_on_while_the_worker_improves(
     assert len(worker.rewards) == chunks
 
 
-def test_training_can_aim_past_the_discovery_threshold(monkeypatch: pytest.MonkeyPatch) -> None:
-    # training successes 0.7, 0.8, 0.96 (returns rising): discovery stops at the first (>= 0.6),
-    # a polish round (until 0.95) at the third
-    for until, chunks in ((None, 1), (0.95, 3)):
-        trainer = HRLTrainer(profile_config("smoke", inputs="state", max_chunks=8, success_threshold=0.6))
-        worker = trainer.worker(trainer.macro_steps[0])
-        feed = iter([(1.0, 0.7), (2.0, 0.8), (3.0, 0.96), (4.0, 0.97)])
-
-        def fake_train(w: Worker, pool: object, feed: Iterator = feed) -> dict:
-            r, s = next(feed)
-            w.rewards.append(r)
-            w.success.append(s)
-            return {}
-
-        monkeypatch.setattr(trainer, "train_worker", fake_train)
-        assert trainer.train_worker_while_improving(worker, None, until) == chunks
-
-
-def test_practice_rounds_train_workers_up_to_the_target_success(monkeypatch: pytest.MonkeyPatch) -> None:
-    cfg = profile_config("smoke", inputs="state")
-    trainer = HRLTrainer(cfg)
-    plan = [next(m for m in trainer.macro_steps if m.kind == "goal")]
-    untils: list[float | None] = []
-    real = trainer.train_worker_while_improving
-
-    def spy(worker: Worker, pool: object, until: float | None = None) -> int:
-        untils.append(until)
-        return real(worker, pool, until)
-
-    monkeypatch.setattr(trainer, "train_worker_while_improving", spy)
-    trainer._follow_once(plan, None, practice=True)  # an untrained drag, practised: up to the target
-    assert untils and all(u == cfg.pipeline.target_success for u in untils)
-    untils.clear()
-    trainer._follow_once(plan, None, practice=False)  # a polish round keeps discovery's threshold
-    assert untils and all(u is None for u in untils)
-    untils.clear()
-    trainer.step()  # a discovery decision keeps discovery's threshold
-    assert untils == [] or all(u is None for u in untils)
-
-
 def test_macro_step_names_resolve() -> None:
     cfg = profile_config("smoke")
     trainer = HRLTrainer(cfg)
@@ -199,7 +158,7 @@ def test_a_worker_that_partly_succeeds_is_trained_again(
     k = trainer.config.k_start_states
     trainings: list[Worker] = []
     tries = iter(wins_per_try)
-    monkeypatch.setattr(trainer, "train_worker_while_improving", lambda w, pool, until=None: trainings.append(w) or 1)
+    monkeypatch.setattr(trainer, "train_worker_while_improving", lambda w, pool: trainings.append(w) or 1)
 
     def scripted_runs(w: Worker, macro: object, pool: object, in_turn: bool = False) -> list[tuple]:
         wins = next(tries)

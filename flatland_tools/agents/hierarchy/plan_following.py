@@ -115,8 +115,7 @@ class PlanFollowing:
         """Follow the plan (``planned_sequence(explore=True)``) from the root `rounds` times with
         forced decisions, chained: each macro-step runs from the end states the one before reached
         in this round (k fresh training layouts at the root), each in turn. A worker that fails
-        there (or, with `practice`, every worker along the plan, until its training success reaches
-        ``pipeline.target_success`` or stops improving) trains from `plan_pools`: the
+        there (or, with `practice`, every worker along the plan) trains from `plan_pools`: the
         latest `pool_size` chained states at its place in the plan, gathered over rounds from fresh
         layouts, so their variety does not drift away along the chain as pools fed from pools do.
         Each round's fraction of layouts brought home joins `plan_tallies`; after a round below
@@ -166,7 +165,6 @@ class PlanFollowing:
                 max_depth=len(plan),
                 starts=chain,
                 train_from=train_from,
-                train_until=self.config.pipeline.target_success if practice else None,
             )
             chain = list(self.last_ends)
             if callback is not None:

@@ -162,20 +162,16 @@ class HRLTrainer(PlanFollowing):
         worker.success.append(float(np.mean(success)) if success else math.nan)
         return stats
 
-    def train_worker_while_improving(
-        self, worker: Worker, pool: list[WorldState] | None, until: float | None = None
-    ) -> int:
-        """Up to `max_chunks` chunks of `train_worker` (see `HRLConfig.max_chunks`): training stops
-        once the training success rate reaches `until` (default `success_threshold`) or after two
-        chunks in which neither the mean training return nor the training success rate reached a
-        new best; returns chunks run."""
+    def train_worker_while_improving(self, worker: Worker, pool: list[WorldState] | None) -> int:
+        """Up to `max_chunks` chunks of `train_worker` (see `HRLConfig.max_chunks`): training stops at
+        `success_threshold` or after two chunks in which neither the mean training return nor the
+        training success rate reached a new best; returns chunks run."""
         cfg = self.config
-        until = cfg.success_threshold if until is None else until
         best, best_success, stale = -math.inf, 0.0, 0
         for chunk in range(1, max(1, cfg.max_chunks) + 1):
             self.train_worker(worker, pool)
             mean_return, success = worker.rewards[-1], worker.success[-1]
-            if not math.isnan(success) and success >= until:
+            if not math.isnan(success) and success >= cfg.success_threshold:
                 return chunk
             margin = max(0.1, 0.05 * abs(best)) if math.isfinite(best) else 0.0
             rising_return = not math.isnan(mean_return) and mean_return > best + margin
@@ -195,14 +191,12 @@ class HRLTrainer(PlanFollowing):
         max_depth: int | None = None,
         starts: list[WorldState] | None = None,
         train_from: list[WorldState] | None = None,
-        train_until: float | None = None,
     ) -> dict[str, Any]:
         """One manager decision (`action`: a forced one instead of the manager's; `practice`: train
         the worker even if it already succeeds here; `max_depth`: the episode's length in decisions
         instead of the config's; `starts`: start states run in turn instead of k draws from the
         node's pool; `train_from`: the worker's training start states, if not those it is run
-        from; `train_until`: the training success at which a worker trained here stops, if not
-        `success_threshold`); returns the iteration's metrics. The successful runs' end states at the node reached
+        from); returns the iteration's metrics. The successful runs' end states at the node reached
         are kept in `last_ends`."""
         cfg = self.config
         obs = np.asarray(self.node, np.float32)
@@ -225,8 +219,7 @@ class HRLTrainer(PlanFollowing):
             if self._already_done(macro, pool):
                 runs = self._run(worker, macro, pool, in_turn)
             else:
-                trained = self.worker(macro, self.node)
-                runs = self._train_and_run(trained, pool, training_pool, in_turn, train_until)
+                runs = self._train_and_run(self.worker(macro, self.node), pool, training_pool, in_turn)
         successes = [r for r in runs if r[0]]
         rate = len(successes) / len(runs)
         steps = float(np.mean([r[1] for r in successes])) if successes else float(cfg.worker_max_steps)
@@ -303,15 +296,14 @@ class HRLTrainer(PlanFollowing):
         pool: list[WorldState] | None,
         train_from: list[WorldState] | None,
         in_turn: bool = False,
-        until: float | None = None,
     ) -> list[tuple]:
-        """Train `worker` from `train_from` (`train_worker_while_improving` up to `until`), run it k times from
+        """Train `worker` from `train_from` (`train_worker_while_improving`), run it k times from
         `pool`; while it shows promise but too few of the runs succeed, train and run it again (at
         most `promising_retries` more times). Promise: some of the k runs, or some episodes of the
         last training chunk, succeeded."""
         cfg = self.config
         for _ in range(1 + max(0, cfg.promising_retries)):
-            self.train_worker_while_improving(worker, train_from, until)
+            self.train_worker_while_improving(worker, train_from)
             runs = self._run(worker, worker.macro, pool, in_turn)
             rate = float(np.mean([r[0] for r in runs]))
             trained_success = worker.success[-1] if worker.success else math.nan
