@@ -221,6 +221,12 @@ def test_resume_rejects_flags_that_contradict_the_checkpoint(
     assert json.loads((run / runs.SUMMARY).read_text())["iterations"] == 2
 
 
+def test_config_given_as_json_text_says_to_pass_a_file(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "run"
+    _fails(train_main, ["--config", '{"seed": 1}', "--out", str(out)], capsys, "--config", "path of a JSON file")
+    assert not out.exists()
+
+
 def test_resume_with_config_changes_the_run_settings_but_not_what_it_was_built_on(
     smoke_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture
 ) -> None:

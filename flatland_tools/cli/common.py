@@ -52,7 +52,7 @@ def config_overrides(args: argparse.Namespace) -> dict[str, Any]:
         return {}
     path: Path = args.config
     if not path.is_file():
-        fail(f"--config {path} does not exist")
+        fail(f"--config {path} does not exist (pass the path of a JSON file of config fields)")
     if path.stat().st_size > MAX_CONFIG_BYTES:
         fail(f"--config {path} is larger than {MAX_CONFIG_BYTES} bytes; a config file holds a few fields")
     try:
