@@ -46,3 +46,15 @@ def test_write_is_idempotent_and_main_reports_a_missing_intro(tmp_path: Path, ca
     assert exc.value.code == 2
     assert "missing.md does not exist" in capsys.readouterr().err
     assert not (tmp_path / "r.md").exists()
+
+
+def test_default_sections_are_the_eval_folders_by_name(tmp_path: Path) -> None:
+    docs = tmp_path / "docs"
+    _fake_eval(docs / "eval" / "zeta")
+    _fake_eval(docs / "eval" / "alpha")
+    (docs / "eval" / "notes.txt").write_text("not a folder")
+    generated = build_results_doc("# R\n", docs / "eval", docs).split(MARKER)[1]
+    alpha = generated.index("## flatland-eval tables and figures: alpha")
+    assert alpha < generated.index("## flatland-eval tables and figures: zeta")
+    assert "notes" not in generated
+    assert build_results_doc("# R\n", tmp_path / "none", docs).endswith(MARKER + "\n\n")
