@@ -55,6 +55,13 @@ class PipelineConfig:
     """A phase ends early once a validation measures at least this success (fraction)."""
     ways_validated: int = 3
     """Ways home (best chained tallies first) measured at each validation; the best is kept."""
+    restart_round: int = 0
+    """Polish round at whose validation a run whose best validation so far is below
+    `restart_below` starts over, once: discovery again with new networks and seed
+    ``seed + 1_000_000``, on what is left of `budget_steps`; the attempt that validates
+    better becomes the teacher (0: never)."""
+    restart_below: float = 0.25
+    """Best validation success (fraction) below which `restart_round` starts the run over."""
     distill_stages: int = 2
     """DAgger stages at most; a stage is kept only if validation improves, else distillation ends."""
     distill_rounds: int = 8
@@ -225,6 +232,7 @@ class HRLConfig:
             ("pipeline.validate_every", 1),
             ("pipeline.validation_episodes", 1),
             ("pipeline.ways_validated", 1),
+            ("pipeline.restart_round", 0),
             ("pipeline.distill_stages", 1),
             ("pipeline.distill_rounds", 1),
             ("pipeline.distill_steps", 8),
@@ -244,7 +252,13 @@ class HRLConfig:
             ("ddqn.hidden", 1),
         ):
             _at_least(name, self._get(name), low)
-        for name in ("success_threshold", "skip_training_above", "restart_from_known", "pipeline.target_success"):
+        for name in (
+            "success_threshold",
+            "skip_training_above",
+            "restart_from_known",
+            "pipeline.target_success",
+            "pipeline.restart_below",
+        ):
             _fraction(name, self._get(name))
         _finite("pipeline.distill_stop_success", self.pipeline.distill_stop_success, nonnegative=True)
         for name in ("novelty_scale", "goal_reward", "goal_approach_scale", "progress_scale", "decision_cost"):
@@ -385,6 +399,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         "frame_stack": 2,  # the pixel students see the last 2 frames (the paper: 4)
         "ppo": {**_PPO_8_ENVS, "learning_rate": 1e-3},
         "ddqn": {"gamma": 0.999, "eps_decay_steps": 800, "eps_end": 0.1},
+        "pipeline": {"restart_round": 6},
     },
     # the full budget
     "paper": {

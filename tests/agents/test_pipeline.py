@@ -152,6 +152,108 @@ def test_practice_that_validates_worse_is_undone(tmp_path: Path, monkeypatch: py
     assert pipe.StageLog.read(tmp_path).finished["practice"]["kept_round"] == 0
 
 
+def test_a_polish_still_below_restart_below_at_restart_round_starts_over_once(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    fields = {"polish_rounds": 8, "validate_every": 2, "restart_round": 4, "restart_below": 0.25}
+    run, trainer, asked, start = _phase(tmp_path, monkeypatch, "polish", fields, [0.0, 0.2, 0.1])
+    fresh = run._polish(trainer)
+    assert len(asked) == 3  # the start, rounds 2 and 4: the restart comes at round 4's validation
+    assert fresh is not trainer and fresh.config.seed == trainer.config.seed + pipe.RESTART_SEED_OFFSET
+    assert not fresh.workers and fresh.env_steps == 400  # the run's counts go on
+    assert fresh.iteration == trainer.iteration
+    log = pipe.StageLog.read(tmp_path)
+    assert log.stage == "discover" and log.finished == {} and log.phase == {}
+    assert log.attempts == [
+        {
+            "seed": trainer.config.seed,
+            "validation": 0.2,
+            "env_steps": 400,
+            "decisions": trainer.iteration,
+            "polish_validations": [[0, 0.0], [2, 0.2], [4, 0.1]],
+            "finished": {},
+        }
+    ]
+    first = run.load(pipe.FIRST_ATTEMPT)  # the first attempt's best state: after round 2
+    assert _first_weight(first) == pytest.approx(start + 2.0)
+    assert run.load().config.seed == fresh.config.seed  # --resume goes on with the new hierarchy
+
+
+def test_a_polish_at_restart_below_or_a_second_attempt_does_not_start_over(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    fields = {"polish_rounds": 4, "validate_every": 2, "restart_round": 2, "restart_below": 0.25}
+    run, trainer, _, _ = _phase(tmp_path / "a", monkeypatch, "polish", fields, [0.0, 0.25, 0.0])
+    assert run._polish(trainer) is not None and pipe.StageLog.read(tmp_path / "a").stage == "practice"
+    run, trainer, _, _ = _phase(tmp_path / "b", monkeypatch, "polish", fields, [0.0, 0.1, 0.1])
+    run.stage_log.attempts.append({"seed": 0, "validation": 0.0})
+    run._polish(trainer)
+    log = pipe.StageLog.read(tmp_path / "b")
+    assert log.stage == "practice" and len(log.attempts) == 1
+
+
+@pytest.mark.parametrize(("first_validation", "kept_attempt"), [(0.5, 1), (0.3, 2)])
+def test_after_a_restart_the_attempt_that_validates_better_is_the_teacher(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, first_validation: float, kept_attempt: int
+) -> None:
+    fields = {"practice_rounds": 2, "validate_every": 2}
+    run, trainer, _, start = _phase(tmp_path, monkeypatch, "practice", fields, [0.3], polish_best=0.3)
+    earlier = HRLTrainer(trainer.config)
+    earlier.worker(earlier.macro_steps[0], earlier.root)
+    with torch.no_grad():
+        next(next(iter(earlier.workers.values())).net.parameters()).flatten()[0] = start + 100.0
+    earlier.chosen_plan = ("x -> y", "target -> goal")
+    run.save(earlier, pipe.FIRST_ATTEMPT)
+    run.stage_log.attempts.append({"seed": 0, "validation": first_validation})
+    kept = run._practice(trainer)
+    summary = pipe.StageLog.read(tmp_path).finished["practice"]
+    assert summary["attempt"] == kept_attempt and kept.env_steps == trainer.env_steps == 200
+    if kept_attempt == 1:
+        assert _first_weight(kept) == pytest.approx(start + 100.0)
+        assert summary["validation"] == 0.5 and summary["plan"] == ["x -> y", "target -> goal"]
+    else:
+        assert _first_weight(kept) == pytest.approx(start)  # practice at 0.3 undone: polish's state
+        assert summary["validation"] == 0.3
+
+
+def test_a_restarted_run_discovers_again_and_ends_with_the_attempt_that_validated_better(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    fields = {"polish_rounds": 2, "validate_every": 1, "restart_round": 1, "restart_below": 0.5}
+    config = profile_config("smoke", inputs="state", pipeline=fields)
+    trainer = HRLTrainer(pipe.hierarchy_config(config))
+    drag = next(m for m in trainer.macro_steps if m.label == "target -> goal")
+    plan = (trainer.macro_steps[0].label, drag.label)
+    trainer.worker(trainer.macro_steps[0], trainer.root)
+    monkeypatch.setattr(trainer, "planned_sequence", lambda explore=False: [trainer.macro_steps[0], drag])
+    monkeypatch.setattr(trainer, "polish", lambda rounds, callback=None, practice=False: [0.0] * rounds)
+    first_scores = iter([0.0, 0.3])  # the first attempt: its start, then round 1 (below 0.5: restart)
+    seeds = []
+
+    def validate(t: HRLTrainer, episodes: int, ways: int) -> tuple[float, tuple[str, ...]]:
+        seeds.append(t.config.seed)
+        return (next(first_scores) if t.config.seed == config.seed else 0.1), plan
+
+    monkeypatch.setattr(pipe, "validate", validate)
+    run = pipe.Pipeline(tmp_path, config, record=lambda m: None, log=lambda s: None)
+    final = run.run(trainer)
+    log = pipe.StageLog.read(tmp_path)
+    assert log.stage == "done" and [a["validation"] for a in log.attempts] == [0.3]
+    assert log.finished["discover"]["decisions"] > 0  # the second attempt's own discovery
+    assert log.finished["practice"]["attempt"] == 1 and log.finished["practice"]["validation"] == 0.3
+    assert final.config.seed == config.seed and final.chosen_plan == plan
+    assert set(seeds) == {config.seed, config.seed + pipe.RESTART_SEED_OFFSET}
+    assert (tmp_path / "eval.json").is_file()
+
+
+def test_a_stage_log_without_attempts_reads_as_a_first_attempt(tmp_path: Path) -> None:
+    (tmp_path / pipe.STAGE_FILE).write_text('{"stage": "polish", "finished": {}, "phase": {}, "wall_s": {}}')
+    assert pipe.StageLog.read(tmp_path).attempts == []
+    (tmp_path / pipe.STAGE_FILE).write_text('{"stage": "polish", "attempts": {}}')
+    with pytest.raises(pipe.runs.RunDirError, match="'attempts' a list"):
+        pipe.StageLog.read(tmp_path)
+
+
 def test_discovery_ends_at_the_first_way_home_or_the_budget(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     for stop_after, budget, expected in ((2, 10**9, 2), (None, 1, 1)):
         config = profile_config("smoke", inputs="state", iterations=5, pipeline={"budget_steps": budget})

@@ -9,9 +9,12 @@ Stages (`stages_for`):
 2. ``polish``: chained polish rounds along the plan, each checkpointed. Every ``validate_every``
    rounds, and at the last (the round cap or the env-step budget), the best ways home are run on
    validation layouts; the best measured state of the run is kept (checkpoint ``best.pt``) and
-   restored when the phase ends (early at ``target_success``).
+   restored when the phase ends (early at ``target_success``). A run still validating below
+   ``restart_below`` at round ``restart_round`` starts over once, from discovery, with new networks
+   and another seed (its best state kept in ``attempt-1.pt``).
 3. ``practice``: the same with practice (every worker along the plan trains each round); what it
    gives is kept only where validation improves on polish's best, so practice that hurts is undone.
+   After a restart, the attempt that validates better is the teacher.
 4. ``distill`` (pixel runs with a state teacher): DAgger stages into the run's pixel inputs; a stage
    is kept only if validation improves, else distillation ends.
 5. ``evaluate``: the final agent on the test layouts, for reporting only (``eval.json``).
@@ -38,7 +41,10 @@ from flatland_tools.spec.layout_ranges import TEST, VALIDATION, LayoutRange
 STAGE_FILE = "stage.json"
 TEACHER = "checkpoints/teacher.pt"
 BEST = "checkpoints/best.pt"
+FIRST_ATTEMPT = "checkpoints/attempt-1.pt"
 STAGES = ("discover", "polish", "practice", "distill", "evaluate", "done")
+RESTART_SEED_OFFSET = 1_000_000
+"""Added to the run's seed for the hierarchy of a restarted run (`PipelineConfig.restart_round`)."""
 
 Record = Callable[[dict[str, Any]], None]
 
@@ -99,7 +105,10 @@ class StageLog:
     phase: dict[str, Any] = dataclasses.field(default_factory=dict)
     """The stage in progress: rounds done, best validation, validations so far."""
     wall_s: dict[str, float] = dataclasses.field(default_factory=dict)
-    """Stage -> seconds spent in it (over resumes)."""
+    """Stage -> seconds spent in it (over resumes, and over both attempts of a restarted run)."""
+    attempts: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+    """Earlier attempts of a restarted run: each one's seed, best validation, env steps and decisions
+    used, and its finished stages' summaries (its state in `FIRST_ATTEMPT`)."""
 
     @classmethod
     def read(cls, out: Path) -> StageLog:
@@ -109,9 +118,12 @@ class StageLog:
         if not isinstance(data, dict) or data.get("stage") not in STAGES:
             raise runs.RunDirError(f"{path} is damaged: it does not name a stage (one of {list(STAGES)})")
         parts = [data.get(key, {}) for key in ("finished", "phase", "wall_s")]
-        if not all(isinstance(part, dict) for part in parts):
-            raise runs.RunDirError(f"{path} is damaged: 'finished', 'phase' and 'wall_s' must be objects")
-        return cls(data["stage"], *(dict(part) for part in parts))
+        attempts = data.get("attempts", [])
+        if not all(isinstance(part, dict) for part in parts) or not isinstance(attempts, list):
+            raise runs.RunDirError(
+                f"{path} is damaged: 'finished', 'phase' and 'wall_s' must be objects, 'attempts' a list"
+            )
+        return cls(data["stage"], *(dict(part) for part in parts), list(attempts))
 
     def write(self, out: Path) -> None:
         runs.write_json(out / STAGE_FILE, dataclasses.asdict(self))
@@ -224,23 +236,71 @@ class Pipeline:
                 if score > phase["best"]:
                     phase.update({"best": score, "best_round": phase["rounds"]})
                     self.save(trainer, BEST)
+                if not practice and self._stuck(phase):
+                    return self._restart(trainer)
             self.save(trainer)
         steps_used = trainer.env_steps
         trainer = self.load(BEST)
         trainer.on_ppo_update = self.on_ppo_update
         trainer.env_steps = steps_used  # the undone rounds' steps were spent all the same
-        self._finish(
-            stage,
-            trainer,
-            {
-                "rounds": phase["rounds"],
-                "validation": phase["best"],
-                "kept_round": phase["best_round"],
-                "plan": list(trainer.chosen_plan or ()),
-                "validations": phase["validations"],
-            },
-        )
+        summary = {
+            "rounds": phase["rounds"],
+            "validation": phase["best"],
+            "kept_round": phase["best_round"],
+            "plan": list(trainer.chosen_plan or ()),
+            "validations": phase["validations"],
+        }
+        if practice and self.stage_log.attempts:
+            trainer, summary = self._better_attempt(trainer, summary)
+        self._finish(stage, trainer, summary)
         return trainer
+
+    def _stuck(self, phase: dict[str, Any]) -> bool:
+        """Whether polish has reached `restart_round` still below `restart_below` in a first attempt."""
+        p = self.config.pipeline
+        first = not self.stage_log.attempts
+        return first and 0 < p.restart_round <= phase["rounds"] and phase["best"] < p.restart_below
+
+    def _restart(self, trainer: HRLTrainer) -> HRLTrainer:
+        """Keep this attempt's best state in `FIRST_ATTEMPT` and start over at discovery with a new
+        hierarchy (another seed) that goes on counting the run's env steps and decisions."""
+        phase = self.stage_log.phase
+        runs.save_checkpoint(self.out, runs.load_checkpoint(self.out, BEST), FIRST_ATTEMPT)
+        self.stage_log.attempts.append(
+            {
+                "seed": trainer.config.seed,
+                "validation": phase["best"],
+                "env_steps": trainer.env_steps,
+                "decisions": trainer.iteration,
+                "polish_validations": phase["validations"],
+                "finished": self.stage_log.finished,
+            }
+        )
+        seed = self.config.seed + RESTART_SEED_OFFSET * len(self.stage_log.attempts)
+        fresh = HRLTrainer(HRLConfig.from_dict({**trainer.config.to_dict(), "seed": seed}))
+        # the run's counts go on (the budget, the decision cap, metrics.csv rows and --resume count both)
+        fresh.env_steps, fresh.iteration = trainer.env_steps, trainer.iteration
+        fresh.on_ppo_update = self.on_ppo_update
+        self._tick()
+        self.stage_log.stage, self.stage_log.finished, self.stage_log.phase = "discover", {}, {}
+        self.save(fresh)
+        self.log(
+            f"polish validated {phase['best']:.0%} at best by round {phase['rounds']}: "
+            f"starting over from discovery with seed {seed} ({trainer.env_steps:,} env steps used)"
+        )
+        return fresh
+
+    def _better_attempt(self, trainer: HRLTrainer, summary: dict[str, Any]) -> tuple[HRLTrainer, dict[str, Any]]:
+        """After a restart: the first attempt's state instead of `trainer` if it validated better."""
+        first = self.stage_log.attempts[0]
+        if first["validation"] <= summary["validation"]:
+            return trainer, {**summary, "attempt": 2}
+        kept = self.load(FIRST_ATTEMPT)
+        kept.on_ppo_update = self.on_ppo_update
+        kept.env_steps = trainer.env_steps
+        self.log(f"the first attempt validated better ({first['validation']:.0%}): it is the teacher")
+        plan = list(kept.chosen_plan or ())
+        return kept, {**summary, "validation": first["validation"], "plan": plan, "attempt": 1}
 
     def _distill(self, teacher: HRLTrainer) -> HRLTrainer:
         """DAgger stages from the state teacher into the run's inputs; a stage whose students validate
