@@ -83,7 +83,8 @@ def run_pipeline(config: HRLConfig, trainer: HRLTrainer, out: Path, resumed: boo
             inner.set_description(f"PPO {worker}")
         inner.update(update["global_step"] - inner.n)
         inner.set_postfix_str(f"{update['steps_per_second']:.0f} steps/s")
-        log.write_worker_update(worker, update, trainer.env_steps + update["global_step"])
+        current = pipeline.trainer or trainer  # the stage's own: stages replace the trainer they start with
+        log.write_worker_update(worker, update, current.env_steps + update["global_step"])
 
     pipeline.record = record
     pipeline.on_ppo_update = ppo_update

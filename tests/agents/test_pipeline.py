@@ -236,13 +236,18 @@ def test_a_restarted_run_discovers_again_and_ends_with_the_attempt_that_validate
 
     monkeypatch.setattr(pipe, "validate", validate)
     run = pipe.Pipeline(tmp_path, config, record=lambda m: None, log=lambda s: None)
+    trained_by: list[int] = []  # PPO updates happen in the two discoveries (polish is scripted)
+    run.on_ppo_update = lambda key, update, steps: trained_by.append(run.trainer.config.seed)
     final = run.run(trainer)
     log = pipe.StageLog.read(tmp_path)
     assert log.stage == "done" and [a["validation"] for a in log.attempts] == [0.3]
-    assert log.finished["discover"]["decisions"] > 0  # the second attempt's own discovery
+    assert log.finished["discover"]["decisions"] == 6  # the second attempt's own discovery, to the cap
+    assert final.iteration == log.attempts[0]["decisions"] + 6 == 12
     assert log.finished["practice"]["attempt"] == 1 and log.finished["practice"]["validation"] == 0.3
     assert final.config.seed == config.seed and final.chosen_plan == plan
     assert set(seeds) == {config.seed, config.seed + pipe.RESTART_SEED_OFFSET}
+    restarted = config.seed + pipe.RESTART_SEED_OFFSET
+    assert trained_by == sorted(trained_by) and set(trained_by) == {config.seed, restarted}  # the stage's trainer
     assert (tmp_path / "eval.json").is_file()
 
 

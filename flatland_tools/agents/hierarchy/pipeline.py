@@ -137,6 +137,8 @@ class Pipeline:
         self.stages = stages_for(config)
         self.on_ppo_update: Callable[[str, dict[str, Any], int], None] | None = None
         """Set on every trainer the stages run (see `HRLTrainer.on_ppo_update`)."""
+        self.trainer: HRLTrainer | None = None
+        """The trainer of the stage in progress (stages may replace it: a restored best state, a restart)."""
         self.stage_log = StageLog.read(out) if (out / STAGE_FILE).is_file() else StageLog()
         self._clock = time.perf_counter()
 
@@ -182,6 +184,7 @@ class Pipeline:
         while self.stage_log.stage != "done":
             stage = self.stage_log.stage
             trainer.on_ppo_update = self.on_ppo_update
+            self.trainer = trainer
             trainer = getattr(self, f"_{stage}")(trainer)
         return trainer
 
@@ -189,13 +192,16 @@ class Pipeline:
         cfg = trainer.config
         budget = min(cfg.pipeline.budget_steps, cfg.pipeline.discover_steps)
         stop = cfg.pipeline.stop_at_way_home
+        before = self.stage_log.attempts[-1]["decisions"] if self.stage_log.attempts else 0  # a restart's
         while (
-            trainer.iteration < cfg.iterations and trainer.env_steps < budget and not (stop and found_way_home(trainer))
+            trainer.iteration - before < cfg.iterations
+            and trainer.env_steps < budget
+            and not (stop and found_way_home(trainer))
         ):
             self.record(trainer.step())
             self.save(trainer)
         found = found_way_home(trainer)
-        self._finish("discover", trainer, {"decisions": trainer.iteration, "way_home_found": found})
+        self._finish("discover", trainer, {"decisions": trainer.iteration - before, "way_home_found": found})
         return trainer
 
     def _polish(self, trainer: HRLTrainer) -> HRLTrainer:
@@ -278,7 +284,7 @@ class Pipeline:
         )
         seed = self.config.seed + RESTART_SEED_OFFSET * len(self.stage_log.attempts)
         fresh = HRLTrainer(HRLConfig.from_dict({**trainer.config.to_dict(), "seed": seed}))
-        # the run's counts go on (the budget, the decision cap, metrics.csv rows and --resume count both)
+        # the run's counts go on: the budget counts both attempts, metrics.csv rows and --resume too
         fresh.env_steps, fresh.iteration = trainer.env_steps, trainer.iteration
         fresh.on_ppo_update = self.on_ppo_update
         self._tick()
@@ -297,7 +303,7 @@ class Pipeline:
             return trainer, {**summary, "attempt": 2}
         kept = self.load(FIRST_ATTEMPT)
         kept.on_ppo_update = self.on_ppo_update
-        kept.env_steps = trainer.env_steps
+        kept.env_steps, kept.iteration = trainer.env_steps, trainer.iteration  # the run's counts
         self.log(f"the first attempt validated better ({first['validation']:.0%}): it is the teacher")
         plan = list(kept.chosen_plan or ())
         return kept, {**summary, "validation": first["validation"], "plan": plan, "attempt": 1}
