@@ -415,6 +415,7 @@ PROFILES: dict[str, dict[str, Any]] = {
             "practice_rounds": 60,
             "distill_stages": 5,
             "distill_final_epochs": 10,
+            "restart_round": 6,
         },
     },
     # the paper's method, measured the same way: pixel PPO workers in the hierarchy, its rewards,
