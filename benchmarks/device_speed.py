@@ -35,9 +35,10 @@ os.environ.setdefault("TQDM_DISABLE", "1")  # the DAgger progress bars
 
 import torch
 
-from flatland_tools.agents.config import HRLConfig, deep_merge, profile_config
+from flatland_tools.agents.config import HRLConfig, deep_merge
 from flatland_tools.agents.hierarchy.distill import DistillConfig, distill_trainer, distill_worker
 from flatland_tools.agents.hierarchy.trainer import HRLTrainer, StateKeyPolicy, make_subtask_env, make_worker_net
+from flatland_tools.agents.profiles import profile_config
 
 MACRO_STEP = "right.hand -> crossbar.1"
 FULL = {"worker_steps": 8192, "num_envs": 8, "num_steps": 128, "rounds": 2, "steps": 2048, "final_epochs": 2}

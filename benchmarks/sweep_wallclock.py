@@ -56,7 +56,7 @@ def _run_info(run_dir: Path) -> dict[str, Any]:
 
 def sequential(seeds: list[int], args: argparse.Namespace, out: Path) -> dict[str, Any]:
     """Each seed's ``flatland-train``, one after the other."""
-    from flatland_tools.agents.config import profile_config
+    from flatland_tools.agents.profiles import profile_config
 
     flags = ["--profile", args.profile, "--inputs", args.inputs]
     load, start, runs = os.getloadavg()[0], time.perf_counter(), {}

@@ -18,7 +18,7 @@ import pytest
 import torch
 
 from flatland_tools import runs
-from flatland_tools.agents.config import profile_config
+from flatland_tools.agents.profiles import profile_config
 from flatland_tools.cli import sweep_main
 from flatland_tools.cli.sweep import sweep_parser
 from flatland_tools.sweep.plan import parse_seeds, plan_sweep, write_plan

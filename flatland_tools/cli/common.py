@@ -89,7 +89,8 @@ def check_device(config: HRLConfig) -> None:
 def resolve_config(args: argparse.Namespace) -> HRLConfig:
     """A new run's `HRLConfig`: the profile's, then --config's fields, then the flags; exit 2 naming
     the field on an unknown field or a value out of range."""
-    from flatland_tools.agents.config import deep_merge, profile_config
+    from flatland_tools.agents.config import deep_merge
+    from flatland_tools.agents.profiles import profile_config
 
     overrides = deep_merge(config_overrides(args), flag_overrides(args, explicit_settings(args)))
     try:

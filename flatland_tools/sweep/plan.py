@@ -189,7 +189,8 @@ def trial_name(setting: Setting, seed: int) -> str:
 def plan_sweep(args: argparse.Namespace) -> SweepPlan:
     """The checked plan of the sweep `args` asks for, or exit 2 with one ``error:`` line; creates
     nothing."""
-    from flatland_tools.agents.config import deep_merge, profile_config
+    from flatland_tools.agents.config import deep_merge
+    from flatland_tools.agents.profiles import profile_config
 
     if args.cpus_per_trial < 1:
         fail(f"--cpus-per-trial must be at least 1, got {args.cpus_per_trial}")

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from flatland_tools.agents.config import profile_config
 from flatland_tools.agents.flat import make_tool_env
+from flatland_tools.agents.profiles import profile_config
 
 
 def test_a_blown_up_episode_ends_as_a_truncated_failure_and_the_env_resets() -> None:

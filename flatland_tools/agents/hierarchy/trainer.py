@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from flatland_tools.agents.config import PROFILES, HRLConfig, profile_config
+from flatland_tools.agents.config import HRLConfig
 from flatland_tools.agents.devices import resolve_device
 from flatland_tools.agents.hierarchy.plan_following import PlanFollowing
 from flatland_tools.agents.hierarchy.workers import (
@@ -53,6 +53,7 @@ from flatland_tools.agents.manager.masks import holds_in_all, macro_step_mask
 from flatland_tools.agents.manager.planning import Node
 from flatland_tools.agents.ppo.overlapped import OverlappedPPO
 from flatland_tools.agents.ppo.train import PPOConfig, make_vec_env, train_ppo
+from flatland_tools.agents.profiles import PROFILES, profile_config
 from flatland_tools.spec.layout_ranges import TRAINING
 from flatland_tools.spec.scene import SceneSpec
 from flatland_tools.world import GOAL, RELEASE, MacroStep, World, WorldState
