@@ -50,6 +50,7 @@ def _scripted_phase(monkeypatch: pytest.MonkeyPatch, trainer: HRLTrainer, scores
         with torch.no_grad():
             next(worker.net.parameters()).flatten()[0] += float(rounds)
         trainer.env_steps += 100 * rounds
+        trainer.iteration += rounds  # one decision per round here
         return [0.0] * rounds
 
     def validate(t: HRLTrainer, episodes: int, ways: int) -> tuple[float, tuple[str, ...]]:
@@ -88,6 +89,7 @@ def test_a_phase_keeps_the_best_validated_state_and_undoes_the_rest(
     assert asked == ["validation"] * 4  # the start, then after each block of 2 rounds
     assert _first_weight(kept) == pytest.approx(start + 2.0)  # the state validated at 0.6
     assert kept.env_steps == trainer.env_steps == 600  # the undone rounds' steps still count
+    assert kept.iteration == 6  # and their decisions (metrics.csv's rows stay numbered in order)
     summary = pipe.StageLog.read(tmp_path).finished["polish"]
     assert summary["validation"] == 0.6 and summary["kept_round"] == 2 and summary["rounds"] == 6
     assert summary["validations"] == [[0, 0.2], [2, 0.6], [4, 0.4], [6, 0.5]]

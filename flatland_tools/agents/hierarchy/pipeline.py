@@ -245,10 +245,7 @@ class Pipeline:
                 if not practice and self._stuck(phase):
                     return self._restart(trainer)
             self.save(trainer)
-        steps_used = trainer.env_steps
-        trainer = self.load(BEST)
-        trainer.on_ppo_update = self.on_ppo_update
-        trainer.env_steps = steps_used  # the undone rounds' steps were spent all the same
+        trainer = self._restored(BEST, trainer)
         summary = {
             "rounds": phase["rounds"],
             "validation": phase["best"],
@@ -260,6 +257,15 @@ class Pipeline:
             trainer, summary = self._better_attempt(trainer, summary)
         self._finish(stage, trainer, summary)
         return trainer
+
+    def _restored(self, path: str, current: HRLTrainer) -> HRLTrainer:
+        """The trainer saved at `path`, with `current`'s env-step and decision counts: the undone
+        rounds' steps were spent all the same, and metrics.csv's rows (which ``--resume`` cuts at the
+        checkpoint's decision count) stay numbered in order."""
+        restored = self.load(path)
+        restored.on_ppo_update = self.on_ppo_update
+        restored.env_steps, restored.iteration = current.env_steps, current.iteration
+        return restored
 
     def _stuck(self, phase: dict[str, Any]) -> bool:
         """Whether polish has reached `restart_round` still below `restart_below` in a first attempt."""
@@ -301,9 +307,7 @@ class Pipeline:
         first = self.stage_log.attempts[0]
         if first["validation"] <= summary["validation"]:
             return trainer, {**summary, "attempt": 2}
-        kept = self.load(FIRST_ATTEMPT)
-        kept.on_ppo_update = self.on_ppo_update
-        kept.env_steps, kept.iteration = trainer.env_steps, trainer.iteration  # the run's counts
+        kept = self._restored(FIRST_ATTEMPT, trainer)
         self.log(f"the first attempt validated better ({first['validation']:.0%}): it is the teacher")
         plan = list(kept.chosen_plan or ())
         return kept, {**summary, "validation": first["validation"], "plan": plan, "attempt": 1}
