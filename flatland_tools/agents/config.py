@@ -58,7 +58,7 @@ class PipelineConfig:
     better becomes the teacher (0: never)."""
     restart_below: float = 0.25
     """Best validation success (fraction) below which `restart_round` starts the run over."""
-    distill_stages: int = 2
+    distill_stages: int = 4
     """DAgger stages at most; a stage is kept only if validation improves, else distillation ends."""
     distill_rounds: int = 8
     """DAgger rounds per stage and macro-step."""

@@ -315,6 +315,58 @@ def test_distillation_keeps_a_stage_only_if_it_validates_better(
     assert (tmp_path / pipe.TEACHER).is_file()
 
 
+def test_a_finished_run_resumed_with_more_stages_goes_on_distilling_from_its_last_kept_stage(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    teacher = _trainer()
+    kept = HRLTrainer(profile_config("smoke", inputs="vision"))
+    kept.env_steps = 7
+    finished = pipe.Pipeline(tmp_path, profile_config("smoke", inputs="vision"), record=lambda m: None)
+    finished.save(teacher, pipe.TEACHER)
+    finished.stage_log.stage = "done"
+    finished.stage_log.finished = {
+        "distill": {"stages": 2, "kept": 2, "validation": 0.5, "validations": [[1, 0.3], [2, 0.5]]},
+        "evaluate": {"test_success": 0.4},
+    }
+    finished.stage_log.wall_s = {"distill": 100.0, "evaluate": 10.0}
+    finished.save(kept)
+    calls: list[Any] = []
+    scores = iter([0.7, 0.6, 0.65])  # stage 3 kept, stage 4 not; then the test evaluation
+
+    def distill(teacher_: HRLTrainer, inputs: str, dcfg: Any, log: Any = None, students: Any = None) -> tuple:
+        calls.append((dcfg.seed, dcfg.own_episodes, students.env_steps))
+        student = HRLTrainer(profile_config("smoke", inputs="vision"))
+        student.env_steps = 10 + len(calls)
+        return student, {}
+
+    def evaluate(trainer: HRLTrainer, labels: tuple, episodes: int, layout_range: Any) -> EvalResult:
+        return EvalResult(list(labels), episodes, next(scores))
+
+    monkeypatch.setattr(pipe, "distill_trainer", distill)
+    monkeypatch.setattr(pipe, "evaluate_labels", evaluate)
+    config = profile_config("smoke", inputs="vision", pipeline={"distill_stages": 4})
+    resumed = pipe.Pipeline(tmp_path, config, record=lambda m: None, log=lambda s: None)
+    final = resumed.run(resumed.load())
+    # stage 3 starts from the kept stage-2 students with the seed an uninterrupted run gives it
+    assert calls[0] == (config.seed * 100 + 2, config.pipeline.distill_own_episodes, 7)
+    assert calls[1][2] == 11 and final.env_steps == 11
+    log = pipe.StageLog.read(tmp_path)
+    assert log.stage == "done"
+    assert log.finished["distill"]["validations"] == [[1, 0.3], [2, 0.5], [3, 0.7], [4, 0.6]]
+    assert log.finished["distill"]["kept"] == 3 and log.finished["evaluate"]["test_success"] == 0.65
+    assert log.wall_s["distill"] >= 100.0 and log.wall_s["evaluate"] < 10.0
+    # a run whose last stage was dropped, or that allows no more stages, stays finished
+    for stages in (3, 4):
+        again = pipe.Pipeline(
+            tmp_path,
+            profile_config("smoke", inputs="vision", pipeline={"distill_stages": stages}),
+            record=lambda m: None,
+            log=lambda s: None,
+        )
+        again._reopen_distillation()
+        assert again.stage_log.stage == "done"
+
+
 def test_the_stages_of_a_run() -> None:
     assert pipe.stages_for(profile_config("smoke", inputs="vision")) == (
         "discover",

@@ -16,7 +16,8 @@ Stages (`stages_for`):
    gives is kept only where validation improves on polish's best, so practice that hurts is undone.
    After a restart, the attempt that validates better is the teacher.
 4. ``distill`` (pixel runs with a state teacher): DAgger stages into the run's pixel inputs; a stage
-   is kept only if validation improves, else distillation ends.
+   is kept only if validation improves, else distillation ends. A finished run resumed with more
+   stages allowed goes on from its last kept stage.
 5. ``evaluate``: the final agent on the test layouts, for reporting only (``eval.json``).
 
 Nothing here names the T or any macro-step; the test layouts are read by ``evaluate`` alone.
@@ -181,6 +182,7 @@ class Pipeline:
 
     def run(self, trainer: HRLTrainer) -> HRLTrainer:
         """Every stage from the one in progress to the end; returns the final agent."""
+        self._reopen_distillation()
         while self.stage_log.stage != "done":
             stage = self.stage_log.stage
             trainer.on_ppo_update = self.on_ppo_update
@@ -311,6 +313,28 @@ class Pipeline:
         self.log(f"the first attempt validated better ({first['validation']:.0%}): it is the teacher")
         plan = list(kept.chosen_plan or ())
         return kept, {**summary, "validation": first["validation"], "plan": plan, "attempt": 1}
+
+    def _reopen_distillation(self) -> None:
+        """A finished run whose config now allows more DAgger stages (``--resume --config``) goes on
+        distilling from its last stage, as if it had been stopped there, when that stage was kept and
+        validated below `PipelineConfig.target_success`; its evaluation is then made again."""
+        log, p = self.stage_log, self.config.pipeline
+        done = log.finished.get("distill")
+        if log.stage not in ("evaluate", "done") or done is None or "distill" not in self.stages:
+            return
+        if (
+            done["kept"] < done["stages"]
+            or done["stages"] >= p.distill_stages
+            or done["validation"] >= p.target_success
+        ):
+            return
+        log.phase = {k: done[k] for k in ("stages", "kept", "validations")} | {"best": done["validation"]}
+        log.stage = "distill"
+        for stage in ("evaluate", "done"):
+            log.finished.pop(stage, None)
+            log.wall_s.pop(stage, None)  # the evaluation is made again; its time counts once
+        self.log(f"distillation goes on after stage {done['stages']} (up to {p.distill_stages} stages)")
+        self.save()
 
     def _distill(self, teacher: HRLTrainer) -> HRLTrainer:
         """DAgger stages from the state teacher into the run's inputs; a stage whose students validate
