@@ -45,6 +45,7 @@ def run_row(run_dir: Path) -> dict[str, Any]:
         "pixel_wall_s": sum(v for s, v in wall.items() if s not in STATE_STAGES),
         "wall_s": sum(wall.values()),
         "env_steps": max((f.get("env_steps") or 0 for f in finished.values()), default=0),
+        "hierarchy_env_steps": max((finished.get(s, {}).get("env_steps") or 0 for s in STATE_STAGES), default=0),
         "reused_teacher": any("reused_from" in f for f in finished.values()),
     }
 
@@ -79,7 +80,7 @@ def seed_table(rows: Sequence[dict[str, Any]]) -> str:
             f"{runs_of[m]['pixel_wall_s'] / 60:.0f}" for m in modes if m in runs_of
         ]
         cells.append(" + ".join(minutes))
-        cells.append(f"{first['env_steps'] / 1e6:.2f}M")
+        cells.append(f"{first['hierarchy_env_steps'] / 1e6:.2f}M")  # the students' labelled steps not counted
         lines.append("| " + " | ".join(cells) + " |")
     means = ["**mean ± std**"]
     for mode in modes:

@@ -14,7 +14,8 @@ def _row(seed: int, inputs: str, success: float | None, greedy: float | None = 0
         "teacher_validation": 0.9,
         "state_wall_s": 600.0,
         "pixel_wall_s": 1200.0,
-        "env_steps": 2_500_000,
+        "env_steps": 2_600_000,
+        "hierarchy_env_steps": 2_500_000,
     }
 
 
