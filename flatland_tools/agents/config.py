@@ -32,7 +32,7 @@ class PipelineConfig:
     their wall-clock) are taken over, and this run starts at distillation. Empty: train one."""
     budget_steps: int = 5_000_000
     """Env steps the hierarchy's stages (discovery, polish, practice) may use in all; checked after
-    every decision and every polish round, so one of those (and `polish_min_rounds`) may pass it."""
+    every decision and every polish round, so one of those may pass it."""
     discover_steps: int = 5_000_000
     """Env steps discovery may use at most (what it leaves of `budget_steps` is polish's and
     practice's; discovery ends at the first way home)."""
@@ -41,9 +41,6 @@ class PipelineConfig:
     `HRLConfig.iterations` decisions, as the paper's training does)."""
     polish_rounds: int = 40
     """Chained polish rounds along the plan at most (each from k fresh training layouts)."""
-    polish_min_rounds: int = 0
-    """Polish rounds that the env-step budget does not cut short: a run whose discovery left too
-    little of `budget_steps` polishes this many rounds all the same (0: the budget ends polish)."""
     practice_rounds: int = 10
     """Practice rounds at most (polish in which every worker along the plan trains a chunk)."""
     validate_every: int = 3
@@ -227,7 +224,6 @@ class HRLConfig:
             ("pipeline.budget_steps", 0),
             ("pipeline.discover_steps", 0),
             ("pipeline.polish_rounds", 0),
-            ("pipeline.polish_min_rounds", 0),
             ("pipeline.practice_rounds", 0),
             ("pipeline.validate_every", 1),
             ("pipeline.validation_episodes", 1),

@@ -118,18 +118,6 @@ def test_a_phase_stops_at_the_budget_after_the_round_that_reaches_it_and_validat
     assert summary["validations"] == [[0, 0.1], [3, 0.2], [5, 0.3]] and len(asked) == 3
 
 
-def test_the_budget_ends_polish_only_after_its_minimum_rounds(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    fields = {"polish_rounds": 40, "validate_every": 3, "budget_steps": 250, "polish_min_rounds": 7}
-    run, trainer, asked, _ = _phase(tmp_path, monkeypatch, "polish", fields, [0.1, 0.2, 0.3, 0.4])
-    run._polish(trainer)
-    summary = pipe.StageLog.read(tmp_path).finished["polish"]
-    assert summary["rounds"] == 7 and trainer.env_steps == 700  # 4 rounds past the budget's 3
-    assert summary["validations"] == [[0, 0.1], [3, 0.2], [6, 0.3], [7, 0.4]] and len(asked) == 4
-    # practice keeps the plain budget: the rounds above spent it, so practice runs none
-    run._practice(trainer)
-    assert pipe.StageLog.read(tmp_path).finished["practice"]["rounds"] == 0
-
-
 def test_an_interrupted_phase_resumes_at_the_round_it_stopped_in(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

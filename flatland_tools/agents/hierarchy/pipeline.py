@@ -7,11 +7,11 @@ Stages (`stages_for`):
    ``pipeline.teacher_inputs="same"``), until a first way home is found, the decision cap
    (``iterations``) or the env-step budget (``pipeline.budget_steps``).
 2. ``polish``: chained polish rounds along the plan, each checkpointed. Every ``validate_every``
-   rounds, and at the last (the round cap, or the env-step budget once ``polish_min_rounds`` are
-   done), the best ways home are run on validation layouts; the best measured state of the run is
-   kept (checkpoint ``best.pt``) and restored when the phase ends (early at ``target_success``).
-   A run still validating below ``restart_below`` at round ``restart_round`` starts over once, from
-   discovery, with new networks and another seed (its best state kept in ``attempt-1.pt``).
+   rounds, and at the last (the round cap or the env-step budget), the best ways home are run on
+   validation layouts; the best measured state of the run is kept (checkpoint ``best.pt``) and
+   restored when the phase ends (early at ``target_success``). A run still validating below
+   ``restart_below`` at round ``restart_round`` starts over once, from discovery, with new networks
+   and another seed (its best state kept in ``attempt-1.pt``).
 3. ``practice``: the same with practice (every worker along the plan trains each round); what it
    gives is kept only where validation improves on polish's best, so practice that hurts is undone.
    After a restart, the attempt that validates better is the teacher.
@@ -207,18 +207,15 @@ class Pipeline:
         return trainer
 
     def _polish(self, trainer: HRLTrainer) -> HRLTrainer:
-        p = trainer.config.pipeline
-        return self._phase("polish", trainer, p.polish_rounds, practice=False, min_rounds=p.polish_min_rounds)
+        return self._phase("polish", trainer, trainer.config.pipeline.polish_rounds, practice=False)
 
     def _practice(self, trainer: HRLTrainer) -> HRLTrainer:
         return self._phase("practice", trainer, trainer.config.pipeline.practice_rounds, practice=True)
 
-    def _phase(
-        self, stage: str, trainer: HRLTrainer, max_rounds: int, practice: bool, min_rounds: int = 0
-    ) -> HRLTrainer:
+    def _phase(self, stage: str, trainer: HRLTrainer, max_rounds: int, practice: bool) -> HRLTrainer:
         """Polish rounds (with or without practice), validated every ``validate_every`` rounds and at
         the last, keeping the best validated state in ``best.pt``; ends at `max_rounds`, the budget
-        (checked after every round, from round `min_rounds` on), or ``target_success``."""
+        (checked after every round), or ``target_success``."""
         p = trainer.config.pipeline
         phase = self.stage_log.phase
         if not phase:
@@ -233,14 +230,13 @@ class Pipeline:
         while (
             can_polish
             and phase["rounds"] < max_rounds
-            and (trainer.env_steps < p.budget_steps or phase["rounds"] < min_rounds)
+            and trainer.env_steps < p.budget_steps
             and phase["best"] < p.target_success
         ):
             # one round at a time, saved, so that --resume repeats at most the round interrupted
             trainer.polish(1, self.record, practice=practice)
             phase["rounds"] += 1
-            budget_spent = trainer.env_steps >= p.budget_steps and phase["rounds"] >= min_rounds
-            ends = phase["rounds"] >= max_rounds or budget_spent
+            ends = phase["rounds"] >= max_rounds or trainer.env_steps >= p.budget_steps
             if phase["rounds"] % p.validate_every == 0 or ends:
                 score, plan = validate(trainer, p.validation_episodes, p.ways_validated)
                 trainer.chosen_plan = plan
