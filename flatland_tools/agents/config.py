@@ -32,7 +32,7 @@ class PipelineConfig:
     their wall-clock) are taken over, and this run starts at distillation. Empty: train one."""
     budget_steps: int = 5_000_000
     """Env steps the hierarchy's stages (discovery, polish, practice) may use in all; checked after
-    every decision and every polish round, so one of those may pass it."""
+    every decision and every polish round, so one of those (and `practice_min_rounds`) may pass it."""
     discover_steps: int = 5_000_000
     """Env steps discovery may use at most (what it leaves of `budget_steps` is polish's and
     practice's; discovery ends at the first way home)."""
@@ -43,6 +43,9 @@ class PipelineConfig:
     """Chained polish rounds along the plan at most (each from k fresh training layouts)."""
     practice_rounds: int = 10
     """Practice rounds at most (polish in which every worker along the plan trains a chunk)."""
+    practice_min_rounds: int = 0
+    """Practice rounds that the env-step budget does not cut short: a run whose discovery and polish
+    spent `budget_steps` practises this many rounds all the same (0: the budget ends practice)."""
     validate_every: int = 3
     """Polish or practice rounds between validations (the best validated state is kept)."""
     validation_episodes: int = 50
@@ -225,6 +228,7 @@ class HRLConfig:
             ("pipeline.discover_steps", 0),
             ("pipeline.polish_rounds", 0),
             ("pipeline.practice_rounds", 0),
+            ("pipeline.practice_min_rounds", 0),
             ("pipeline.validate_every", 1),
             ("pipeline.validation_episodes", 1),
             ("pipeline.ways_validated", 1),

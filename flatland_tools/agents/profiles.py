@@ -58,7 +58,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         "frame_stack": 2,  # the pixel students see the last 2 frames (the paper: 4)
         "ppo": {**_PPO_8_ENVS, "learning_rate": 1e-3},
         "ddqn": {"gamma": 0.999, "eps_decay_steps": 800, "eps_end": 0.1},
-        "pipeline": {"restart_round": 6},
+        "pipeline": {"restart_round": 6, "practice_min_rounds": 10},
     },
     # the full budget
     "paper": {

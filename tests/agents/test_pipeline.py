@@ -118,6 +118,24 @@ def test_a_phase_stops_at_the_budget_after_the_round_that_reaches_it_and_validat
     assert summary["validations"] == [[0, 0.1], [3, 0.2], [5, 0.3]] and len(asked) == 3
 
 
+def test_the_budget_ends_practice_only_after_its_minimum_rounds(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    fields = {"practice_rounds": 10, "validate_every": 3, "budget_steps": 50, "practice_min_rounds": 4}
+    run, trainer, asked, _ = _phase(tmp_path, monkeypatch, "practice", fields, [0.4, 0.6], polish_best=0.3)
+    trainer.env_steps = 100  # discovery and polish spent the budget
+    run._practice(trainer)
+    summary = pipe.StageLog.read(tmp_path).finished["practice"]
+    assert summary["rounds"] == 4 and trainer.env_steps == 500  # 4 rounds past the budget
+    assert summary["validations"] == [[0, 0.3], [3, 0.4], [4, 0.6]] and len(asked) == 2
+    assert summary["validation"] == 0.6 and summary["kept_round"] == 4
+    # polish keeps the plain budget: it runs no round once the budget is spent
+    run, trainer, asked, _ = _phase(tmp_path / "polish", monkeypatch, "polish", fields, [0.2])
+    trainer.env_steps = 100
+    run._polish(trainer)
+    assert pipe.StageLog.read(tmp_path / "polish").finished["polish"]["rounds"] == 0
+
+
 def test_an_interrupted_phase_resumes_at_the_round_it_stopped_in(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -1,3 +1,4 @@
+# Lint-clean copy of the diagnostic that ran (the same records; metrics appended per line).
 """Diagnostic (not a result): seed 1's teacher (polish's best, round 18) given practice rounds with
 1M more env steps than the 5M budget left it (it had none). Reads validation layouts only."""
 
@@ -18,8 +19,14 @@ data["pipeline"]["budget_steps"] = 6_000_000
 data.pop("resumed_with", None)
 data.pop("scene_sha256", None)
 config = HRLConfig.from_dict(data)
-record_file = open(out / "metrics.jsonl", "w")
-run = pipe.Pipeline(out, config, record=lambda m: record_file.write(json.dumps(m, default=str) + "\n"), log=print)
+
+
+def record(metrics: dict) -> None:
+    with open(out / "metrics.jsonl", "a") as f:
+        f.write(json.dumps(metrics, default=str) + "\n")
+
+
+run = pipe.Pipeline(out, config, record=record, log=print)
 done = json.loads((src / "stage.json").read_text())["finished"]
 run.stage_log.stage = "practice"
 run.stage_log.finished = {k: done[k] for k in ("discover", "polish")}

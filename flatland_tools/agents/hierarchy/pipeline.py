@@ -14,6 +14,7 @@ Stages (`stages_for`):
    and another seed (its best state kept in ``attempt-1.pt``).
 3. ``practice``: the same with practice (every worker along the plan trains each round); what it
    gives is kept only where validation improves on polish's best, so practice that hurts is undone.
+   The env-step budget ends practice only after ``practice_min_rounds``.
    After a restart, the attempt that validates better is the teacher.
 4. ``distill`` (pixel runs with a state teacher): DAgger stages into the run's pixel inputs; a stage
    is kept only if validation improves, else distillation ends. A finished run resumed with more
@@ -210,12 +211,15 @@ class Pipeline:
         return self._phase("polish", trainer, trainer.config.pipeline.polish_rounds, practice=False)
 
     def _practice(self, trainer: HRLTrainer) -> HRLTrainer:
-        return self._phase("practice", trainer, trainer.config.pipeline.practice_rounds, practice=True)
+        p = trainer.config.pipeline
+        return self._phase("practice", trainer, p.practice_rounds, practice=True, min_rounds=p.practice_min_rounds)
 
-    def _phase(self, stage: str, trainer: HRLTrainer, max_rounds: int, practice: bool) -> HRLTrainer:
+    def _phase(
+        self, stage: str, trainer: HRLTrainer, max_rounds: int, practice: bool, min_rounds: int = 0
+    ) -> HRLTrainer:
         """Polish rounds (with or without practice), validated every ``validate_every`` rounds and at
         the last, keeping the best validated state in ``best.pt``; ends at `max_rounds`, the budget
-        (checked after every round), or ``target_success``."""
+        (checked after every round, from round `min_rounds` on), or ``target_success``."""
         p = trainer.config.pipeline
         phase = self.stage_log.phase
         if not phase:
@@ -230,13 +234,14 @@ class Pipeline:
         while (
             can_polish
             and phase["rounds"] < max_rounds
-            and trainer.env_steps < p.budget_steps
+            and (trainer.env_steps < p.budget_steps or phase["rounds"] < min_rounds)
             and phase["best"] < p.target_success
         ):
             # one round at a time, saved, so that --resume repeats at most the round interrupted
             trainer.polish(1, self.record, practice=practice)
             phase["rounds"] += 1
-            ends = phase["rounds"] >= max_rounds or trainer.env_steps >= p.budget_steps
+            budget_spent = trainer.env_steps >= p.budget_steps and phase["rounds"] >= min_rounds
+            ends = phase["rounds"] >= max_rounds or budget_spent
             if phase["rounds"] % p.validate_every == 0 or ends:
                 score, plan = validate(trainer, p.validation_episodes, p.ways_validated)
                 trainer.chosen_plan = plan
