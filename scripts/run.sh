@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Set everything up, then the main job: the unattended pipeline with state workers on pymunk,
-# its success on 100 test layouts, and a GIF of the learned agent; one fixed seed, so its result and time repeat.
+# its success on 100 test layouts, and a GIF of the learned agent.
 #   bash scripts/run.sh [OUT]        (default runs/main; run it again to resume or re-show)
 set -euo pipefail
 cd "$(dirname "$0")/.."
