@@ -74,9 +74,6 @@ class PipelineConfig:
     distill_stop_success: float = 0.95
     """A macro-step's DAgger rounds end once two rounds in a row, the student acting alone,
     succeeded at least this often (fraction of episodes; above 1: never)."""
-    distill_teacher_episodes: int = 200
-    """Training layouts on which the teacher runs its own sequence before each DAgger stage; the
-    states it reaches join the start states of the students' macro-steps."""
     distill_own_episodes: int = 100
     """From the second stage on: training layouts on which the students run their own sequence;
     the states they reach join the teacher's start states."""
@@ -241,7 +238,6 @@ class HRLConfig:
             ("pipeline.distill_steps", 8),
             ("pipeline.distill_epochs", 1),
             ("pipeline.distill_final_epochs", 0),
-            ("pipeline.distill_teacher_episodes", 0),
             ("pipeline.distill_own_episodes", 0),
             ("pipeline.distill_buffer", 1),
             ("pipeline.distill_processes", 1),

@@ -46,7 +46,6 @@ PROFILES: dict[str, dict[str, Any]] = {
             "distill_rounds": 1,
             "distill_steps": 64,
             "distill_final_epochs": 1,
-            "distill_teacher_episodes": 2,
             "distill_own_episodes": 2,
             "distill_buffer": 512,
             "test_episodes": 3,

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import torch
 
-from flatland_tools.agents.hierarchy import distill
 from flatland_tools.agents.hierarchy.distill import (
     DistillConfig,
     distill_trainer,
@@ -16,8 +15,6 @@ from flatland_tools.agents.hierarchy.distill import (
 )
 from flatland_tools.agents.hierarchy.trainer import HRLTrainer, StateKeyPolicy, profile_config
 from flatland_tools.agents.networks import MLPActorCritic
-from flatland_tools.spec.layout_ranges import TRAINING
-from flatland_tools.spec.presets import paper_t_tool
 from flatland_tools.world import MacroStep, PhysicsError, World
 
 
@@ -154,40 +151,3 @@ def test_own_start_states_end_an_episode_whose_physics_blows_up(monkeypatch: pyt
     monkeypatch.setattr(World, "step", blow_up)
     states = own_start_states(trainer, episodes=3, seed=7)
     assert list(states) == [trainer.root] and len(states[trainer.root]) == 3
-
-
-def test_the_teachers_own_states_join_the_next_macro_steps_start_states(monkeypatch: pytest.MonkeyPatch) -> None:
-    """With `teacher_episodes`, the states the teacher's sequence reaches on fresh training layouts
-    are start states of the macro-step that follows there (beside polish's), and are reported."""
-    teacher = HRLTrainer(profile_config("smoke", inputs="state", worker_max_steps=20))
-    first, second = MacroStep("pair", "right.hand", "crossbar.0"), MacroStep("pair", "left.hand", "stem.0")
-    for macro in (first, second):
-        teacher.worker(macro, teacher.root)
-    after_first = (*teacher.root[:-1][:-1], 1, 0)
-    teacher.reached[(teacher.root, teacher.macro_steps.index(first))] = (after_first, 1.0)
-    teacher.sequence = lambda: [first, second]  # type: ignore[method-assign]
-    world = World(paper_t_tool())
-    world.reset(np.random.default_rng(1))
-    teacher.plan_pools[(first.label,)] = [world.get_state()]
-    calls: list[tuple[int, int]] = []
-
-    def teachers_states(trainer: HRLTrainer, episodes: int, seed: int) -> dict:
-        assert trainer is teacher
-        calls.append((episodes, seed))
-        return {teacher.root: [], after_first: [world.get_state(), world.get_state()]}
-
-    pools: dict[str, int] = {}
-
-    def record_pool(config: object, macro: MacroStep, pool: list | None, *_: object) -> dict:
-        pools[macro.label] = -1 if pool is None else len(pool)
-        return {"success": [], "loss": [], "env_steps": 0}
-
-    monkeypatch.setattr(distill, "own_start_states", teachers_states)
-    monkeypatch.setattr(distill, "distill_worker", record_pool)
-    dcfg = DistillConfig(rounds=1, steps_per_round=32, num_envs=2, seed=3, teacher_episodes=5)
-    _, report = distill_trainer(teacher, "vision", dcfg, log=lambda *_: None)
-    assert calls == [(5, 500_000_000 + 30_000)] and TRAINING.seed(0) <= calls[0][1] < TRAINING.stop
-    assert pools == {first.label: -1, second.label: 1 + 2}  # fresh layouts; polish's state + the teacher's two
-    assert report["teacher_start_states"] == {"".join(map(str, after_first)): 2, "".join(map(str, teacher.root)): 0}
-    distill_trainer(teacher, "vision", DistillConfig(rounds=1, steps_per_round=32, num_envs=2), log=lambda *_: None)
-    assert len(calls) == 1 and pools[second.label] == 1  # teacher_episodes=0: polish's states only

@@ -8,12 +8,10 @@ trained by regression on everything labelled so far (DAgger, Ross et al. 2011). 
 round the teacher's action is executed with probability ``beta`` so the student sees the states
 of successful runs before it can reach them itself.
 
-A macro-step after the first starts from the states the teacher's polish reached there (a few
-dozen), from the states the teacher's own sequence reaches on fresh layouts
-(`DistillConfig.teacher_episodes`), and, when DAgger goes on from an earlier distilled run
-(`distill_trainer(..., students=...)`), from where that run's own students leave the world
-(`DistillConfig.own_episodes`): in evaluation a student's macro-step starts from the previous
-*student's* end states, which the teacher's start states only approximate (see `own_start_states`).
+DAgger can go on from an earlier distilled run (`distill_trainer(..., students=...)`), and then also
+from where that run's own students leave the world (`DistillConfig.own_episodes`, see
+`own_start_states`): in evaluation a student's macro-step starts from the previous *student's* end
+states, which the teacher's start states only approximate.
 
 Nothing here is scripted: the teacher is the learned state-input hierarchy, and the manager (its
 macro-step sequence, Q-values, discovered nodes and start states) is carried over unchanged.
@@ -69,9 +67,6 @@ class DistillConfig:
     seed: int = 0
     processes: int = 1
     """Macro-steps distilled at once, each in its own process (one per CPU core is the most useful)."""
-    teacher_episodes: int = 0
-    """Episodes of the teacher's own sequence from fresh layouts whose states at each node join the
-    start states there (more varied start states than polish's)."""
     own_episodes: int = 0
     """With earlier students: episodes of their own sequence from fresh layouts whose states at each
     node join the teacher's start states there (the states the students' next macro-step meets)."""
@@ -289,14 +284,9 @@ def distill_trainer(
         student.env_steps = max(teacher.env_steps, students.env_steps)
     report: dict[str, Any] = {"config": dcfg.to_dict(), "macro_steps": {}, "continued": []}
     own: dict[Node, list[WorldState]] = {}
-    if dcfg.teacher_episodes > 0:
-        reached = own_start_states(teacher, dcfg.teacher_episodes, seed=500_000_000 + 10_000 * dcfg.seed)
-        report["teacher_start_states"] = _counts(reached)
-        _extend(own, reached)
     if students is not None and dcfg.own_episodes > 0:
-        reached = own_start_states(students, dcfg.own_episodes, seed=2_000_000 + 10_000 * dcfg.seed)
-        report["own_start_states"] = _counts(reached)
-        _extend(own, reached)
+        own = own_start_states(students, dcfg.own_episodes, seed=2_000_000 + 10_000 * dcfg.seed)
+        report["own_start_states"] = {"".join(map(str, n)): len(v) for n, v in own.items()}
     jobs: dict[str, tuple[Any, ...]] = {}  # key -> (student worker, teacher policy, start states, settings)
     for index, (macro, node) in enumerate(_sequence_nodes(teacher)):
         key = teacher.worker_key(macro, node)
@@ -347,24 +337,12 @@ def own_start_states(trainer: HRLTrainer, episodes: int, seed: int) -> dict[Node
     return states
 
 
-def _counts(states: dict[Node, list[WorldState]]) -> dict[str, int]:
-    """The number of states per abstract state (written as a string of 0s and 1s), for a report."""
-    return {"".join(map(str, n)): len(v) for n, v in states.items()}
-
-
-def _extend(states: dict[Node, list[WorldState]], more: dict[Node, list[WorldState]]) -> None:
-    """Add `more`'s states to `states`, node by node."""
-    for node, extra in more.items():
-        states.setdefault(node, []).extend(extra)
-
-
 def _start_states(
     teacher: HRLTrainer, node: Node, index: int, own: dict[Node, list[WorldState]]
 ) -> list[WorldState] | None:
     """The start states of the macro-step at `index` of the teacher's sequence: fresh layouts at the
     root, else the chained polish states at that place in the plan (`plan_pools`) if any, else the
-    node's pool; plus the states that the teacher's and the students' own sequences reached at the
-    node (`own_start_states`)."""
+    node's pool; plus the students' own states at the node (`own_start_states`)."""
     if node == teacher.root:
         return None
     labels = tuple(m.label for m in teacher.sequence()[:index])

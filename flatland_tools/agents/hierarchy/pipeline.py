@@ -359,7 +359,6 @@ class Pipeline:
                 steps_per_round=p.distill_steps,
                 seed=self.config.seed * 100 + phase["stages"],
                 processes=p.distill_processes,
-                teacher_episodes=p.distill_teacher_episodes,
                 own_episodes=p.distill_own_episodes if students is not None else 0,
                 epochs=p.distill_epochs,
                 final_epochs=p.distill_final_epochs,
