@@ -1,5 +1,5 @@
-"""Pre-registration 10: copies of pre-registration 8's run directories set back to the start of
-practice (stage.json: discover and polish finished; checkpoint: polish's best state, the teacher)."""
+"""Copies of run directories of runs/pre8 set back to the start of practice (stage.json: discover
+and polish finished; checkpoint: polish's best state, the teacher), some of them as state runs."""
 
 import json
 import shutil

@@ -1,4 +1,5 @@
-# Lint-clean merge of the two diagnostic scripts that ran (/work/notes/diag_join.py, diag_join2.py).
+# A lint-clean merge of the two diagnostic scripts that ran, measuring with `run_worker` (the same
+# layouts and actions; re-run on runs/pre10/vp-s1 it printed the same figures, diag_pre10_vp-s1.txt).
 """Diagnostic (not a result): a run's students and teacher at each macro-step after the first, from
 three kinds of start states: polish's plan-pool states (what DAgger trained on), the states the
 teacher's own sequence reaches on 100 fresh validation layouts, and those the students' own sequence
@@ -10,10 +11,9 @@ import numpy as np
 import torch
 
 from flatland_tools.agents.hierarchy.checkpoint import load_trainer
-from flatland_tools.agents.hierarchy.distill import _act_batch, _sequence_nodes, _stack, _start_states, own_start_states
+from flatland_tools.agents.hierarchy.distill import _sequence_nodes, _start_states, own_start_states
 from flatland_tools.agents.hierarchy.trainer import HRLTrainer
-from flatland_tools.agents.hierarchy.workers import make_subtask_env
-from flatland_tools.envs.observation import Observer
+from flatland_tools.agents.hierarchy.workers import run_worker
 from flatland_tools.spec.layout_ranges import VALIDATION
 from flatland_tools.world import MacroStep, WorldState
 
@@ -26,21 +26,9 @@ teachers_states = own_start_states(teacher, 100, seed=VALIDATION.seed(0))
 
 
 def success(trainer: HRLTrainer, key: str, macro: MacroStep, pool: list[WorldState], episodes: int) -> float:
-    """Fraction of `episodes` runs of `trainer`'s worker `key` from `pool` that succeed (greedy)."""
-    env = make_subtask_env(trainer.config, macro, pool)
-    policy = trainer.workers[key].policy()
-    view = Observer(env.unwrapped.world, "state") if trainer.config.inputs == "state" else None
-    wins = []
-    for episode in range(episodes):
-        obs, _ = env.reset(seed=VALIDATION.seed(200 + episode))
-        while True:
-            batch = _stack([view.observe() if view else obs], torch.device("cpu"))
-            obs, _, terminated, truncated, info = env.step(_act_batch(policy, batch)[0].numpy())
-            if terminated or truncated:
-                wins.append(bool(info["is_success"]))
-                break
-    env.close()
-    return float(np.mean(wins))
+    """Fraction of `episodes` greedy runs of `trainer`'s worker `key` from `pool` that succeed."""
+    runs = run_worker(trainer.config, trainer.workers[key], macro, pool, seed=VALIDATION.seed(200), runs=episodes)
+    return float(np.mean([ok for ok, *_ in runs]))
 
 
 for index, (macro, node) in enumerate(_sequence_nodes(teacher)):

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Pre-registration 11: vision + proprio students from the current teachers (two queues, one per core).
+# Pixel-student runs that reuse existing teachers (pipeline.teacher_from), in two queues, one per core.
 cd /work/main
 export PYTHONPATH=/work/exp/pre11 SDL_VIDEODRIVER=dummy PYGAME_HIDE_SUPPORT_PROMPT=1
 T=/work/main/.venv/bin/flatland-train
