@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 import torch
 
 from flatland_tools.agents.hierarchy.distill import (
     DistillConfig,
-    _Dataset,
     distill_trainer,
     distill_worker,
     imitation_loss,
@@ -154,45 +151,3 @@ def test_own_start_states_end_an_episode_whose_physics_blows_up(monkeypatch: pyt
     monkeypatch.setattr(World, "step", blow_up)
     states = own_start_states(trainer, episodes=3, seed=7)
     assert list(states) == [trainer.root] and len(states[trainer.root]) == 3
-
-
-def test_saved_labels_load_oldest_first_and_keep_only_the_newest_that_fit(tmp_path: Path) -> None:
-    data = _Dataset(5, "cpu")
-    for start in (0, 3):  # 6 pairs into 5 slots: pairs 1..5 held, pair 1 the oldest
-        obs = {"image": torch.arange(start, start + 3, dtype=torch.uint8).reshape(3, 1)}
-        data.add_batch(obs, torch.arange(start, start + 3, dtype=torch.float32).reshape(3, 1))
-    data.save(tmp_path / "labels")
-    again = _Dataset.load(tmp_path / "labels", 5, chunk=2)
-    assert again.size == 5 and again.obs["image"].dtype == torch.uint8
-    assert again.obs["image"][:, 0].tolist() == [1, 2, 3, 4, 5] and again.pos == 0
-    assert again.actions is not None and again.actions[:, 0].tolist() == [1.0, 2.0, 3.0, 4.0, 5.0]
-    smaller = _Dataset.load(tmp_path / "labels", 3)
-    assert [int(x) for obs, _ in smaller.chronological() for x in obs["image"][:, 0]] == [3, 4, 5]
-    assert not (tmp_path / "labels.tmp").exists()
-    _Dataset(4).save(tmp_path / "empty")  # nothing labelled yet: loads as nothing
-    assert _Dataset.load(tmp_path / "empty", 4).size == 0
-
-
-def test_a_later_distillation_trains_on_the_earlier_ones_labels_too(tmp_path: Path) -> None:
-    teacher = HRLTrainer(profile_config("smoke", inputs="state", worker_max_steps=20))
-    macro = MacroStep("pair", "right.hand", "crossbar.0")
-    key = teacher.worker_key(macro, teacher.root)
-    teacher.worker(macro, teacher.root)
-    teacher.sequence = lambda: [macro]  # type: ignore[method-assign]
-    dcfg = DistillConfig(rounds=1, steps_per_round=32, num_envs=2, minibatch_size=16, seed=3, buffer_size=80)
-    quiet = {"log": lambda *_: None}
-    first, report = distill_trainer(teacher, "vision", dcfg, **quiet, labels_to=tmp_path / "1")
-    assert report["macro_steps"][key]["labels_carried"] == 0 and report["macro_steps"][key]["labels"] == 32
-    second, report = distill_trainer(
-        teacher, "vision", dcfg, **quiet, students=first, labels_from=tmp_path / "1", labels_to=tmp_path / "2"
-    )
-    assert report["macro_steps"][key]["labels_carried"] == 32 and report["macro_steps"][key]["labels"] == 64
-    earlier = _Dataset.load(next((tmp_path / "1").iterdir()), 80)
-    later = _Dataset.load(next((tmp_path / "2").iterdir()), 80)
-    assert torch.equal(later.obs["image"][:32], earlier.obs["image"][:32])  # the first stage's labels, oldest first
-    _, report = distill_trainer(
-        teacher, "vision", dcfg, **quiet, students=second, labels_from=tmp_path / "2", labels_to=tmp_path / "3"
-    )
-    assert report["macro_steps"][key]["labels_carried"] == 64 and report["macro_steps"][key]["labels"] == 80
-    _, report = distill_trainer(teacher, "vision", dcfg, **quiet, labels_from=tmp_path / "none")
-    assert report["macro_steps"][key]["labels_carried"] == 0  # no labels saved there: a fresh start

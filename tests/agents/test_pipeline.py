@@ -308,15 +308,9 @@ def test_distillation_keeps_a_stage_only_if_it_validates_better(
     calls: list[Any] = []
     scores = iter([0.4, 0.6, 0.6, 0.9])
     layouts: list[str] = []
-    folders: list[dict[str, str | None]] = []
 
-    def distill(
-        teacher_: HRLTrainer, inputs: str, dcfg: Any, log: Any = None, students: Any = None, **labels: Path | None
-    ) -> tuple:
+    def distill(teacher_: HRLTrainer, inputs: str, dcfg: Any, log: Any = None, students: Any = None) -> tuple:
         calls.append((dcfg.own_episodes, students))
-        folders.append({k: None if v is None else v.relative_to(tmp_path).as_posix() for k, v in labels.items()})
-        assert labels["labels_to"] is not None
-        (labels["labels_to"] / "worker").mkdir(parents=True)  # what a stage saves
         assert dcfg.epochs == 3  # the pipeline's DAgger settings reach every stage
         student = HRLTrainer(profile_config("smoke", inputs="vision"))
         student.env_steps = len(calls)
@@ -334,13 +328,6 @@ def test_distillation_keeps_a_stage_only_if_it_validates_better(
     assert layouts == ["validation"] * 3  # stage 3 (0.6, no better than 0.6) ends distillation
     assert calls[0] == (0, None) and calls[1][0] > 0 and calls[1][1] is not None  # own starts from stage 2
     assert students.env_steps == 2  # the kept (second) stage's students
-    # each stage starts from the kept stage's labels; the labels are removed when distillation ends
-    assert folders == [
-        {"labels_from": None, "labels_to": "labels/stage-1"},
-        {"labels_from": "labels/stage-1", "labels_to": "labels/stage-2"},
-        {"labels_from": "labels/stage-2", "labels_to": "labels/stage-3"},
-    ]
-    assert not (tmp_path / pipe.LABELS).exists()
     summary = pipe.StageLog.read(tmp_path).finished["distill"]
     assert summary["kept"] == 2 and summary["stages"] == 3 and summary["validation"] == 0.6
     assert (tmp_path / pipe.TEACHER).is_file()
@@ -364,9 +351,7 @@ def test_a_finished_run_resumed_with_more_stages_goes_on_distilling_from_its_las
     calls: list[Any] = []
     scores = iter([0.7, 0.6, 0.65])  # stage 3 kept, stage 4 not; then the test evaluation
 
-    def distill(
-        teacher_: HRLTrainer, inputs: str, dcfg: Any, log: Any = None, students: Any = None, **labels: Any
-    ) -> tuple:
+    def distill(teacher_: HRLTrainer, inputs: str, dcfg: Any, log: Any = None, students: Any = None) -> tuple:
         calls.append((dcfg.seed, dcfg.own_episodes, students.env_steps))
         student = HRLTrainer(profile_config("smoke", inputs="vision"))
         student.env_steps = 10 + len(calls)

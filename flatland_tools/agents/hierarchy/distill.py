@@ -6,9 +6,7 @@ pixel workers (the paper's network, ``vision+proprio`` or ``vision``): the stude
 teacher labels every state the student visits with its own greedy action, and the student is
 trained by regression on everything labelled so far (DAgger, Ross et al. 2011). In the first
 round the teacher's action is executed with probability ``beta`` so the student sees the states
-of successful runs before it can reach them itself. Across calls (the pipeline's DAgger stages) the
-labels are carried on disk (`distill_trainer(..., labels_from=, labels_to=)`), so a later stage
-trains on the earlier stages' labels too, up to `DistillConfig.buffer_size` per macro-step.
+of successful runs before it can reach them itself.
 
 DAgger can go on from an earlier distilled run (`distill_trainer(..., students=...)`), and then also
 from where that run's own students leave the world (`DistillConfig.own_episodes`, see
@@ -27,17 +25,12 @@ for the envs; the labels themselves stay on the device.
 from __future__ import annotations
 
 import copy
-import hashlib
-import json
 import multiprocessing
 import os
-import re
-import shutil
 import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -68,8 +61,7 @@ class DistillConfig:
     minibatch_size: int = 128
     learning_rate: float = 3e-4
     buffer_size: int = 24_000
-    """Labelled samples kept per macro-step, across DAgger stages too (oldest dropped first); ~84 KB
-    each for 4 stacked 84x84 frames."""
+    """Labelled samples kept per macro-step (oldest dropped first); ~84 KB each for 4 stacked 84x84 frames."""
     beta: float = 0.5
     """Probability of executing the teacher's action in the first round (0 afterwards)."""
     seed: int = 0
@@ -118,46 +110,6 @@ class _Dataset:
         self.pos = (self.pos + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
 
-    def chronological(self, chunk: int = 4096) -> Iterator[tuple[dict[str, torch.Tensor], torch.Tensor]]:
-        """The pairs held, oldest first, in chunks of at most `chunk` pairs (tensors on `device`)."""
-        if self.actions is None:
-            return
-        start = self.pos if self.size == self.capacity else 0
-        for first in range(0, self.size, chunk):
-            index = ((start + torch.arange(first, min(first + chunk, self.size))) % self.capacity).to(self.device)
-            yield {k: v[index] for k, v in self.obs.items()}, self.actions[index]
-
-    def save(self, path: Path) -> None:
-        """Write the pairs, oldest first, to the folder `path` (one ``.npy`` per observation key and
-        ``actions.npy``), through a temporary folder renamed into place."""
-        tmp = path.with_name(path.name + ".tmp")
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir(parents=True)
-        keys = list(self.obs)
-        arrays: dict[str, list[np.ndarray]] = {name: [] for name in [*keys, "actions"]}
-        for obs, actions in self.chronological():
-            for k in keys:
-                arrays[k].append(obs[k].cpu().numpy())
-            arrays["actions"].append(actions.cpu().numpy())
-        for name, parts in arrays.items():
-            np.save(tmp / f"{name}.npy", np.concatenate(parts) if parts else np.zeros(0, np.float32))
-        (tmp / "meta.json").write_text(json.dumps({"keys": keys, "size": self.size}))
-        shutil.rmtree(path, ignore_errors=True)
-        tmp.rename(path)
-
-    @classmethod
-    def load(cls, path: Path, capacity: int, device: torch.device | str = "cpu", chunk: int = 4096) -> _Dataset:
-        """A data set of `capacity` holding the pairs saved at `path` (`save`), appended oldest first
-        (so only the newest `capacity` if more were saved)."""
-        data = cls(capacity, device)
-        meta = json.loads((path / "meta.json").read_text())
-        arrays = {k: np.load(path / f"{k}.npy", mmap_mode="r") for k in [*meta["keys"], "actions"]}
-        for first in range(0, meta["size"], chunk):
-            rows = slice(first, min(first + chunk, meta["size"]))
-            obs = {k: torch.from_numpy(np.array(arrays[k][rows])) for k in meta["keys"]}
-            data.add_batch(obs, torch.from_numpy(np.array(arrays["actions"][rows])))
-        return data
-
     def minibatches(
         self, batch_size: int, generator: torch.Generator, samples: int | None = None
     ) -> Iterator[tuple[dict[str, torch.Tensor], torch.Tensor]]:
@@ -186,18 +138,12 @@ def distill_worker(
     teacher: torch.nn.Module,
     student: Worker,
     dcfg: DistillConfig,
-    labels_from: Path | None = None,
-    labels_to: Path | None = None,
 ) -> dict[str, Any]:
     """DAgger for one macro-step: `student` (pixels) imitates `teacher` (a state-input policy).
 
-    The labelled data starts with the pairs saved at `labels_from` (an earlier call's `labels_to`),
-    if that folder exists, and all of it is saved at `labels_to` at the end.
-
     Returns per-round ``success`` (fraction of finished episodes that succeeded, student acting)
-    and ``loss`` (mean imitation loss), plus ``env_steps``, ``time_s``, ``labels_carried`` (pairs
-    from `labels_from`) and ``labels`` (pairs held at the end); with `final_epochs`, also
-    ``final_loss``, the mean loss of each final pass.
+    and ``loss`` (mean imitation loss), plus ``env_steps`` and ``time_s``; with `final_epochs`,
+    also ``final_loss``, the mean loss of each final pass.
     """
     rng = np.random.default_rng(dcfg.seed)
     generator = torch.Generator().manual_seed(dcfg.seed)
@@ -205,10 +151,9 @@ def distill_worker(
     envs = [make_subtask_env(config, macro, pool) for _ in range(dcfg.num_envs)]
     teachers_view = [Observer(env.unwrapped.world, "state") for env in envs]
     obs = [env.reset(seed=TRAINING.draw(rng))[0] for env in envs]
-    carried = labels_from is not None and (labels_from / "meta.json").is_file()
-    data = _Dataset.load(labels_from, dcfg.buffer_size, device) if carried else _Dataset(dcfg.buffer_size, device)
+    data = _Dataset(dcfg.buffer_size, device)
     optimizer = torch.optim.Adam(student.net.parameters(), lr=dcfg.learning_rate)
-    history: dict[str, Any] = {"success": [], "loss": [], "env_steps": 0, "labels_carried": data.size}
+    history: dict[str, Any] = {"success": [], "loss": [], "env_steps": 0}
     start = time.perf_counter()
     total = dcfg.rounds * (dcfg.steps_per_round // dcfg.num_envs) * dcfg.num_envs
     bar = tqdm(total=total, desc=f"DAgger {macro.label}", unit="label", leave=False, mininterval=1)
@@ -248,9 +193,6 @@ def distill_worker(
             for group in optimizer.param_groups:
                 group["lr"] = dcfg.learning_rate * (1.0 - epoch / dcfg.final_epochs)
             history["final_loss"].append(_fit_epoch(student.net, data, optimizer, dcfg.minibatch_size, generator))
-    history["labels"] = data.size
-    if labels_to is not None:
-        data.save(labels_to)
     history["time_s"] = time.perf_counter() - start
     return history
 
@@ -310,8 +252,6 @@ def distill_trainer(
     dcfg: DistillConfig | None = None,
     log: Callable[[str], object] = print,
     students: HRLTrainer | None = None,
-    labels_from: Path | None = None,
-    labels_to: Path | None = None,
 ) -> tuple[HRLTrainer, dict[str, Any]]:
     """A pixel-input `HRLTrainer` with the teacher's manager and distilled workers.
 
@@ -319,8 +259,6 @@ def distill_trainer(
     the teacher's worker into a pixel network on that node's start states. The network is fresh, or, when
     `students` (an earlier distilled run with the same `inputs`) has a worker for the macro-step, a copy of
     that worker: DAgger goes on from where it stopped, with the student acting from the first round (no beta).
-    Each macro-step's labelled data starts with what an earlier call saved in the folder `labels_from` and
-    is saved in `labels_to` (one subfolder per worker, `labels_folder`).
     """
     if teacher.config.inputs != "state":
         raise ValueError(f"the teacher must be trained with inputs='state', got inputs={teacher.config.inputs!r}")
@@ -349,7 +287,7 @@ def distill_trainer(
     if students is not None and dcfg.own_episodes > 0:
         own = own_start_states(students, dcfg.own_episodes, seed=2_000_000 + 10_000 * dcfg.seed)
         report["own_start_states"] = {"".join(map(str, n)): len(v) for n, v in own.items()}
-    jobs: dict[str, tuple[Any, ...]] = {}  # key -> (student worker, teacher policy, start states, settings, labels)
+    jobs: dict[str, tuple[Any, ...]] = {}  # key -> (student worker, teacher policy, start states, settings)
     for index, (macro, node) in enumerate(_sequence_nodes(teacher)):
         key = teacher.worker_key(macro, node)
         if macro.kind == RELEASE or key not in teacher.workers:
@@ -365,8 +303,7 @@ def distill_trainer(
             earlier = jobs[key][2]
             pool = None if earlier is None or pool is None else [*earlier, *pool]
             round_config = jobs[key][3]
-        labels = tuple(None if root is None else root / labels_folder(key) for root in (labels_from, labels_to))
-        jobs[key] = (worker, teacher.workers[key].policy(), pool, round_config, labels)
+        jobs[key] = (worker, teacher.workers[key].policy(), pool, round_config)
     ordered = [(key, *job) for key, job in jobs.items()]
     for (key, worker, *_), history in zip(ordered, _run_jobs(config, ordered, dcfg.processes), strict=True):
         worker.steps += history["env_steps"]
@@ -376,12 +313,6 @@ def distill_trainer(
         report["macro_steps"][key] = history
         log(f"distilled {key}: success per round {[round(s, 2) for s in history['success']]}")
     return student, report
-
-
-def labels_folder(key: str) -> str:
-    """A file-system-safe folder name for worker `key`'s labels: its readable part and a short hash."""
-    readable = re.sub(r"[^A-Za-z0-9.]+", "_", key).strip("_")
-    return f"{readable}-{hashlib.sha1(key.encode()).hexdigest()[:8]}"
 
 
 def own_start_states(trainer: HRLTrainer, episodes: int, seed: int) -> dict[Node, list[WorldState]]:
@@ -446,17 +377,15 @@ def _run_jobs(config: HRLConfig, jobs: list[tuple[Any, ...]], processes: int) ->
     `HRLConfig.device`, and sends back its trained weights on the CPU.
     """
     if processes <= 1 or len(jobs) <= 1:
-        return (
-            distill_worker(config, w.macro, pool, teacher, w, dc, *labels) for _, w, teacher, pool, dc, labels in jobs
-        )
+        return (distill_worker(config, w.macro, pool, teacher, w, dc) for _, w, teacher, pool, dc in jobs)
     context = multiprocessing.get_context("spawn")  # no forked pygame/torch state
     pool_executor = ProcessPoolExecutor(max_workers=min(processes, len(jobs)), mp_context=context)
     try:
         futures = [
             pool_executor.submit(
-                _distill_in_process, config, w.macro, pool, _on_cpu(teacher), _on_cpu(w.net), dc, labels, os.getpid()
+                _distill_in_process, config, w.macro, pool, _on_cpu(teacher), _on_cpu(w.net), dc, os.getpid()
             )
-            for _, w, teacher, pool, dc, labels in jobs
+            for _, w, teacher, pool, dc in jobs
         ]
         results = [future.result() for future in futures]
     except BaseException:  # Ctrl-C, SIGTERM, a failed job: stop the others now instead of waiting for them
@@ -479,7 +408,6 @@ def _distill_in_process(
     teacher: torch.nn.Module,
     net: torch.nn.Module,
     dcfg: DistillConfig,
-    labels: tuple[Path | None, Path | None],
     parent_pid: int,
 ) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
     """`distill_worker` in a worker process: returns the student's trained weights and the history."""
@@ -489,7 +417,7 @@ def _distill_in_process(
     device = resolve_device(config.device)
     net, teacher = net.to(device), teacher.to(device)
     worker = Worker(macro, net, torch.optim.Adam(net.parameters()))
-    history = distill_worker(config, macro, pool, teacher, worker, dcfg, *labels)
+    history = distill_worker(config, macro, pool, teacher, worker, dcfg)
     return to_cpu(worker.net.state_dict()), history
 
 

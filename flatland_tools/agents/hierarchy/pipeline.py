@@ -17,9 +17,8 @@ Stages (`stages_for`):
    The env-step budget ends practice only after ``practice_min_rounds``.
    After a restart, the attempt that validates better is the teacher.
 4. ``distill`` (pixel runs with a state teacher): DAgger stages into the run's pixel inputs; a stage
-   is kept only if validation improves, else distillation ends. Each stage goes on from the kept
-   stage's students and labelled data (``labels/``, removed when distillation ends). A finished run
-   resumed with more stages allowed goes on from its last kept stage's students, with no labels.
+   is kept only if validation improves, else distillation ends. A finished run resumed with more
+   stages allowed goes on from its last kept stage.
 5. ``evaluate``: the final agent on the test layouts, for reporting only (``eval.json``).
 
 Nothing here names the T or any macro-step; the test layouts are read by ``evaluate`` alone.
@@ -28,7 +27,6 @@ Nothing here names the T or any macro-step; the test layouts are read by ``evalu
 from __future__ import annotations
 
 import dataclasses
-import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -46,8 +44,6 @@ STAGE_FILE = "stage.json"
 TEACHER = "checkpoints/teacher.pt"
 BEST = "checkpoints/best.pt"
 FIRST_ATTEMPT = "checkpoints/attempt-1.pt"
-LABELS = "labels"
-"""Folder of a run's DAgger labels, one subfolder per stage (several GB; removed when distillation ends)."""
 STAGES = ("discover", "polish", "practice", "distill", "evaluate", "done")
 RESTART_SEED_OFFSET = 1_000_000
 """Added to the run's seed for the hierarchy of a restarted run (`PipelineConfig.restart_round`)."""
@@ -369,16 +365,7 @@ class Pipeline:
                 buffer_size=p.distill_buffer,
                 stop_success=p.distill_stop_success,
             )
-            labels = self.out / LABELS
-            candidate, report = distill_trainer(
-                teacher,
-                self.config.inputs,
-                dcfg,
-                log=self.log,
-                students=students,
-                labels_from=labels / f"stage-{phase['kept']}" if students is not None else None,
-                labels_to=labels / f"stage-{phase['stages'] + 1}",
-            )
+            candidate, report = distill_trainer(teacher, self.config.inputs, dcfg, log=self.log, students=students)
             score = evaluate_labels(candidate, plan, p.validation_episodes, VALIDATION).overall_success
             phase["stages"] += 1
             phase["validations"].append([phase["stages"], score])
@@ -390,8 +377,6 @@ class Pipeline:
             students, phase["best"], phase["kept"] = candidate, score, phase["stages"]
             self.log(f"DAgger stage {phase['stages']}: validation {score:.0%}, kept")
             self.save(students)
-            shutil.rmtree(labels / f"stage-{phase['stages'] - 1}", ignore_errors=True)
-        shutil.rmtree(self.out / LABELS, ignore_errors=True)
         self._finish(
             "distill",
             students,
