@@ -1,5 +1,4 @@
-# A lint-clean merge of the two diagnostic scripts that ran, measuring with `run_worker` (the same
-# layouts and actions; re-run on runs/pre10/vp-s1 it printed the same figures, diag_pre10_vp-s1.txt).
+# Measures each worker with the package's `run_worker` (greedy episodes on validation layouts).
 """Diagnostic (not a result): a run's students and teacher at each macro-step after the first, from
 three kinds of start states: polish's plan-pool states (what DAgger trained on), the states the
 teacher's own sequence reaches on 100 fresh validation layouts, and those the students' own sequence
