@@ -321,14 +321,15 @@ class Pipeline:
 
     def _reopen_distillation(self) -> None:
         """A finished run whose config now allows more DAgger stages (``--resume --config``) goes on
-        distilling from its last stage, as if it had been stopped there, when that stage was kept and
-        validated below `PipelineConfig.target_success`; its evaluation is then made again."""
+        distilling from its last kept stage, as if it had been stopped there, when its kept stage
+        validated below `PipelineConfig.target_success` and fewer than `distill_patience` stages since
+        it were dropped; its evaluation is then made again."""
         log, p = self.stage_log, self.config.pipeline
         done = log.finished.get("distill")
         if log.stage not in ("evaluate", "done") or done is None or "distill" not in self.stages:
             return
         if (
-            done["kept"] < done["stages"]
+            done["stages"] - done["kept"] >= p.distill_patience
             or done["stages"] >= p.distill_stages
             or done["validation"] >= p.target_success
         ):
@@ -343,7 +344,8 @@ class Pipeline:
 
     def _distill(self, teacher: HRLTrainer) -> HRLTrainer:
         """DAgger stages from the state teacher into the run's inputs; a stage whose students validate
-        no better than the last kept ones is dropped and ends distillation."""
+        no better than the last kept ones is dropped, and `distill_patience` such stages in a row end
+        distillation (the next stage goes on from the kept students)."""
         p = self.config.pipeline
         phase = self.stage_log.phase
         if not phase:
@@ -353,7 +355,11 @@ class Pipeline:
             teacher = self.load(TEACHER)
         students = self.load() if phase["kept"] > 0 else None
         plan = tuple(m.label for m in teacher.sequence())
-        while phase["stages"] < p.distill_stages and phase["best"] < p.target_success:
+        while (
+            phase["stages"] < p.distill_stages
+            and phase["best"] < p.target_success
+            and phase["stages"] - phase["kept"] < p.distill_patience
+        ):
             dcfg = DistillConfig(
                 rounds=p.distill_rounds,
                 steps_per_round=p.distill_steps,
@@ -371,9 +377,11 @@ class Pipeline:
             phase["validations"].append([phase["stages"], score])
             runs.write_json(self.out / f"distill-{phase['stages']}.json", report)
             if score <= phase["best"]:
-                self.log(f"DAgger stage {phase['stages']}: validation {score:.0%}, not better; distillation ends")
+                ends = phase["stages"] - phase["kept"] >= p.distill_patience
+                then = "distillation ends" if ends else f"the next stage goes on from stage {phase['kept']}'s students"
+                self.log(f"DAgger stage {phase['stages']}: validation {score:.0%}, not better; {then}")
                 self.save()
-                break
+                continue
             students, phase["best"], phase["kept"] = candidate, score, phase["stages"]
             self.log(f"DAgger stage {phase['stages']}: validation {score:.0%}, kept")
             self.save(students)
