@@ -104,17 +104,6 @@ def _parser() -> argparse.ArgumentParser:
         help=f"layout of episode i is seed + i (default {TEST.seed(0)}: the test layouts, which no training reads)",
     )
     p.add_argument("--out", type=Path, default=Path("evals/latest"), help="output folder (not inside a run dir)")
-    p.add_argument(
-        "--retries",
-        type=int,
-        default=0,
-        metavar="R",
-        help=(
-            "run a failed macro-step again, up to R times, while the abstract state is unchanged (as a "
-            "manager deciding from the abstract state would), within the 4,000-step episode; default 0: "
-            "the first failure ends the episode"
-        ),
-    )
     p.add_argument("--no-baselines", action="store_true", help="skip the oracle and random rows")
     p.add_argument(
         "--no-per-run",
@@ -149,8 +138,6 @@ def main(argv: list[str] | None = None) -> None:
 def _check_args(args: argparse.Namespace) -> None:
     if args.episodes < 1:
         _fail(f"--episodes must be at least 1, got {args.episodes}")
-    if args.retries < 0:
-        _fail(f"--retries must be 0 or more, got {args.retries}")
     if not 0 <= args.seed < 2**63 - args.episodes:
         _fail(f"--seed must be between 0 and 2**63 - episodes, got {args.seed}")
     if args.seed not in TEST or args.seed + args.episodes - 1 not in TEST:
@@ -250,16 +237,14 @@ def _evaluate_hierarchical(run: LoadedRun, args: argparse.Namespace) -> dict[str
     worker = LearnedWorker(trainer.workers, trainer.config.frame_stack, trainer.worker_key)
     common = (args.episodes, args.seed, args.backend, run.camera)
     title = f"{run.name}"
-    result = evaluate_sequence(trainer.config, sequence, worker, *common, retries=args.retries, progress=title)
+    result = evaluate_sequence(trainer.config, sequence, worker, *common, progress=title)
     print(f"{run.path}: {' | '.join(result.sequence)} -> overall {result.overall_success:.0%}")
     greedy = trainer.greedy_sequence()
     if greedy == sequence:
         greedy_success = result.overall_success
     else:  # the DDQN's own greedy sequence, beside the plan's
         title = f"{run.name}, DDQN greedy"
-        greedy_success = evaluate_sequence(
-            trainer.config, greedy, worker, *common, retries=args.retries, progress=title
-        ).overall_success
+        greedy_success = evaluate_sequence(trainer.config, greedy, worker, *common, progress=title).overall_success
         print(f"{run.path}: the DDQN's greedy sequence -> overall {greedy_success:.0%}")
     return {
         **result.to_dict(),
@@ -309,10 +294,10 @@ def _baseline_rows(run: LoadedRun, args: argparse.Namespace) -> dict[str, dict[s
     common = (args.episodes, args.seed, args.backend, run.camera)
     return {
         "scripted oracle": evaluate_sequence(
-            config, plan, None, *common, max_worker_steps=300, retries=args.retries, progress="scripted oracle"
+            config, plan, None, *common, max_worker_steps=300, progress="scripted oracle"
         ).to_dict(),
         "random policy": evaluate_sequence(
-            config, plan, RandomWorker(args.seed), *common, retries=args.retries, progress="random policy"
+            config, plan, RandomWorker(args.seed), *common, progress="random policy"
         ).to_dict(),
     }
 
@@ -325,11 +310,6 @@ def _write_tables(
 
     modes = list(dict.fromkeys(r.config.inputs for r in loaded))
     listing = "\n" + sequences(shown)
-    if args.retries:
-        listing += (
-            f"\nA failed macro-step was run again up to {args.retries} times while the abstract state was "
-            "unchanged, within the 4,000-step episode (`--retries`); flat PPO rows have no macro-steps.\n"
-        )
     runs.atomic_write_bytes(args.out / "table1.md", (table1(shown, modes) + listing).encode())
     runs.atomic_write_bytes(args.out / "table2.md", (table2(shown, modes) + listing).encode())
     runs.write_json(
@@ -372,9 +352,7 @@ def _write_episode_media(run: LoadedRun, row: dict[str, Any], args: argparse.Nam
 
         worker = LearnedWorker(trainer.workers, trainer.config.frame_stack, trainer.worker_key)
         sequence = trainer.sequence()
-        evaluate_sequence(
-            trainer.config, sequence, worker, 1, seeds[0], args.backend, run.camera, factory, retries=args.retries
-        )
+        evaluate_sequence(trainer.config, sequence, worker, 1, seeds[0], args.backend, run.camera, factory)
         write_png(film_strip(frames, count=8, columns=4), out / f"fig5_{kind}_strip.png")
         write_animation(frames[::2], out / f"episode_{kind}.gif", fps=10)
 

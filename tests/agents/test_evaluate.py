@@ -1,9 +1,8 @@
-"""Evaluation of a macro-step sequence: strict (first failure ends the episode) and with retries."""
+"""Evaluation of a macro-step sequence: the first failed macro-step ends the episode."""
 
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from flatland_tools.agents.hierarchy.evaluate import evaluate_sequence, subtask_groups
 from flatland_tools.agents.hierarchy.trainer import profile_config
@@ -29,18 +28,16 @@ class IdleFirst:
         return self.oracle.act(world, step, observe)
 
 
-def test_retries_recover_failures_that_left_the_abstract_state_unchanged() -> None:
+def test_the_first_failed_macro_step_ends_the_episode() -> None:
     config = profile_config("smoke", inputs="state")
     plan = t_tool_plan(resolve_scene(config.scene))
     idle_first = lambda world: IdleFirst(world)  # noqa: E731 (ManagerEnv builds it on its own world)
-    # layouts 6 and 7: the oracle solves them after an idle attempt (it solves 96 of 100 first time)
-    strict = evaluate_sequence(config, plan, idle_first, episodes=2, seed=6, max_worker_steps=100)
-    assert strict.overall_success == 0.0
-    retried = evaluate_sequence(config, plan, idle_first, episodes=2, seed=6, max_worker_steps=300, retries=1)
-    assert retried.overall_success == 1.0 and retried.retries == 1
-    for episode in retried.per_episode:  # each worked macro-step failed once, then succeeded
-        attempts = [r for r in episode["macro_steps"] if r["attempt"] == 1]
-        assert attempts and all(r["success"] for r in attempts)
-    assert len(retried.subtask_success) == len(subtask_groups(plan))
-    with pytest.raises(ValueError, match="retries"):
-        evaluate_sequence(config, plan, idle_first, episodes=1, retries=-1)
+    # layouts 6 and 7: the oracle solves them (it solves 96 of 100), but its first attempt sits still
+    result = evaluate_sequence(config, plan, idle_first, episodes=2, seed=6, max_worker_steps=100)
+    assert result.overall_success == 0.0
+    for episode in result.per_episode:  # the records stop at the first failure, before the plan's end
+        records = episode["macro_steps"]
+        assert not records[-1]["success"] and all(r["success"] for r in records[:-1])
+        assert len(records) < len(plan) and records[-1]["steps"] == 100
+    assert len(result.subtask_success) == len(subtask_groups(plan))
+    assert np.isnan(result.subtask_success[-1]) and np.isnan(result.overall_steps_mean)

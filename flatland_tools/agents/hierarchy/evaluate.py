@@ -3,11 +3,6 @@
 Per episode (a fresh seeded layout), the macro-steps of the sequence run in order in a
 `ManagerEnv`; a macro-step that fails ends the episode. Reported per macro-step: success rate
 among the episodes that reached it, and mean/std primitive steps of its successes.
-
-With ``retries=R`` a failed macro-step that left the abstract state as it was is run again, up to R
-more times, within the episode's cap of primitive steps (4,000, the paper's). That is what a
-manager that decides from the abstract state does: the same state gets the same macro-step. A
-failure that changed the abstract state (a tool dropped, say) still ends the episode.
 """
 
 from __future__ import annotations
@@ -88,8 +83,6 @@ class EvalResult:
     subtask_steps_std: list[float] = field(default_factory=list)
     overall_steps_mean: float = float("nan")
     overall_steps_std: float = float("nan")
-    retries: int = 0
-    """Extra attempts a failed macro-step had while the abstract state was unchanged (0: none)."""
     per_episode: list[dict[str, Any]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
@@ -127,15 +120,12 @@ def evaluate_sequence(
     camera: str | None = None,
     frame_hook_factory: Any = None,
     max_worker_steps: int | None = None,
-    retries: int = 0,
     progress: str | None = None,
 ) -> EvalResult:
-    """Run `sequence` with `worker` (None: the scripted oracle) on `episodes` seeded layouts,
-    retrying a failed macro-step up to `retries` times while the abstract state is unchanged;
-    `progress`: a progress bar of episodes with that title (None: quiet)."""
-    if retries < 0:
-        raise ValueError(f"retries must be >= 0, got {retries}")
-    env = manager_env(config, worker, len(sequence) * (1 + retries), backend, camera, max_worker_steps)
+    """Run `sequence` with `worker` (None: the scripted oracle) on `episodes` seeded layouts; the
+    first failed macro-step ends an episode. `progress`: a progress bar of episodes with that title
+    (None: quiet)."""
+    env = manager_env(config, worker, len(sequence), backend, camera, max_worker_steps)
     index = {m: i for i, m in enumerate(env.macro_steps)}
     groups = subtask_groups(sequence)
     reached = np.zeros(len(groups))
@@ -152,21 +142,16 @@ def evaluate_sequence(
             reached[g] += 1
             taken = 0
             for i in members:
-                for attempt in range(1 + retries):
-                    before = env.world.abstract_state()
-                    _, _, terminated, truncated, info = env.step(index[sequence[i]])
-                    blew_up = "physics_error" in info  # the episode fails there
-                    taken += info["primitive_steps"]
-                    record.append(
-                        {
-                            "macro_step": sequence[i].label,
-                            "success": info["macro_success"],
-                            "steps": info["primitive_steps"],
-                            "attempt": attempt,
-                        }
-                    )
-                    if info["macro_success"] or terminated or truncated or info["abstract_state"] != before:
-                        break
+                _, _, terminated, truncated, info = env.step(index[sequence[i]])
+                blew_up = "physics_error" in info  # the episode fails there
+                taken += info["primitive_steps"]
+                record.append(
+                    {
+                        "macro_step": sequence[i].label,
+                        "success": info["macro_success"],
+                        "steps": info["primitive_steps"],
+                    }
+                )
                 if not info["macro_success"]:
                     failed = True
                     break
@@ -202,6 +187,5 @@ def evaluate_sequence(
         subtask_steps_std=[float(np.std(s)) if s else float("nan") for s in steps],
         overall_steps_mean=float(np.mean(totals)) if totals else float("nan"),
         overall_steps_std=float(np.std(totals)) if totals else float("nan"),
-        retries=retries,
         per_episode=per_episode,
     )
