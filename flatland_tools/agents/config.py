@@ -62,10 +62,7 @@ class PipelineConfig:
     restart_below: float = 0.25
     """Best validation success (fraction) below which `restart_round` starts the run over."""
     distill_stages: int = 4
-    """DAgger stages at most; a stage is kept only if validation improves."""
-    distill_patience: int = 1
-    """DAgger stages in a row that may validate no better than the kept one before distillation
-    ends; the stage after such a stage goes on from the kept students (1: the first one ends it)."""
+    """DAgger stages at most; a stage is kept only if validation improves, else distillation ends."""
     distill_rounds: int = 8
     """DAgger rounds per stage and macro-step."""
     distill_steps: int = 2048
@@ -237,7 +234,6 @@ class HRLConfig:
             ("pipeline.ways_validated", 1),
             ("pipeline.restart_round", 0),
             ("pipeline.distill_stages", 1),
-            ("pipeline.distill_patience", 1),
             ("pipeline.distill_rounds", 1),
             ("pipeline.distill_steps", 8),
             ("pipeline.distill_epochs", 1),

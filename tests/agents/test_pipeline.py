@@ -333,54 +333,6 @@ def test_distillation_keeps_a_stage_only_if_it_validates_better(
     assert (tmp_path / pipe.TEACHER).is_file()
 
 
-def test_with_patience_distillation_goes_on_from_the_kept_students_after_a_stage_that_is_not_better(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    config = profile_config(
-        "smoke", inputs="vision", pipeline={"distill_stages": 6, "distill_patience": 2, "target_success": 0.99}
-    )
-    given: list[Any] = []  # per stage: (DAgger seed, env_steps of the students it starts from)
-    scores = iter([0.4, 0.6, 0.5, 0.7, 0.65, 0.6])
-
-    def distill(teacher_: HRLTrainer, inputs: str, dcfg: Any, log: Any = None, students: Any = None) -> tuple:
-        given.append((dcfg.seed, None if students is None else students.env_steps))
-        student = HRLTrainer(profile_config("smoke", inputs="vision"))
-        student.env_steps = len(given)
-        return student, {}
-
-    def evaluate(trainer: HRLTrainer, labels: tuple, episodes: int, layout_range: Any) -> EvalResult:
-        return EvalResult(list(labels), episodes, next(scores))
-
-    monkeypatch.setattr(pipe, "distill_trainer", distill)
-    monkeypatch.setattr(pipe, "evaluate_labels", evaluate)
-    run = pipe.Pipeline(tmp_path, config, record=lambda m: None, log=lambda s: None)
-    run.stage_log.stage = "distill"
-    students = run._distill(_trainer())
-    seed = config.seed * 100
-    # stage 3 (0.5) is dropped and stage 4 starts from stage 2's students; stages 5 and 6 are dropped
-    assert given == [(seed, None), (seed + 1, 1), (seed + 2, 2), (seed + 3, 2), (seed + 4, 4), (seed + 5, 4)]
-    assert students.env_steps == 4
-    summary = pipe.StageLog.read(tmp_path).finished["distill"]
-    assert summary["kept"] == 4 and summary["stages"] == 6 and summary["validation"] == 0.7
-
-    # a finished run with one stage dropped after its kept one reopens with patience 2, not with 1
-    for patience, reopens in ((1, False), (2, True)):
-        finished = pipe.Pipeline(tmp_path / str(patience), config, record=lambda m: None)
-        finished.stage_log.stage = "done"
-        finished.stage_log.finished = {
-            "distill": {"stages": 4, "kept": 3, "validation": 0.8, "validations": [[3, 0.8], [4, 0.7]]}
-        }
-        finished.save()
-        again = pipe.Pipeline(
-            tmp_path / str(patience),
-            profile_config("smoke", inputs="vision", pipeline={"distill_stages": 6, "distill_patience": patience}),
-            record=lambda m: None,
-            log=lambda s: None,
-        )
-        again._reopen_distillation()
-        assert (again.stage_log.stage == "distill") == reopens
-
-
 def test_a_finished_run_resumed_with_more_stages_goes_on_distilling_from_its_last_kept_stage(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -321,15 +321,14 @@ class Pipeline:
 
     def _reopen_distillation(self) -> None:
         """A finished run whose config now allows more DAgger stages (``--resume --config``) goes on
-        distilling from its last kept stage, as if it had been stopped there, when its kept stage
-        validated below `PipelineConfig.target_success` and fewer than `distill_patience` stages since
-        it were dropped; its evaluation is then made again."""
+        distilling from its last stage, as if it had been stopped there, when that stage was kept and
+        validated below `PipelineConfig.target_success`; its evaluation is then made again."""
         log, p = self.stage_log, self.config.pipeline
         done = log.finished.get("distill")
         if log.stage not in ("evaluate", "done") or done is None or "distill" not in self.stages:
             return
         if (
-            done["stages"] - done["kept"] >= p.distill_patience
+            done["kept"] < done["stages"]
             or done["stages"] >= p.distill_stages
             or done["validation"] >= p.target_success
         ):
@@ -344,8 +343,7 @@ class Pipeline:
 
     def _distill(self, teacher: HRLTrainer) -> HRLTrainer:
         """DAgger stages from the state teacher into the run's inputs; a stage whose students validate
-        no better than the last kept ones is dropped, and `distill_patience` such stages in a row end
-        distillation (the next stage goes on from the kept students)."""
+        no better than the last kept ones is dropped and ends distillation."""
         p = self.config.pipeline
         phase = self.stage_log.phase
         if not phase:
@@ -355,11 +353,7 @@ class Pipeline:
             teacher = self.load(TEACHER)
         students = self.load() if phase["kept"] > 0 else None
         plan = tuple(m.label for m in teacher.sequence())
-        while (
-            phase["stages"] < p.distill_stages
-            and phase["best"] < p.target_success
-            and phase["stages"] - phase["kept"] < p.distill_patience
-        ):
+        while phase["stages"] < p.distill_stages and phase["best"] < p.target_success:
             dcfg = DistillConfig(
                 rounds=p.distill_rounds,
                 steps_per_round=p.distill_steps,
@@ -377,11 +371,9 @@ class Pipeline:
             phase["validations"].append([phase["stages"], score])
             runs.write_json(self.out / f"distill-{phase['stages']}.json", report)
             if score <= phase["best"]:
-                ends = phase["stages"] - phase["kept"] >= p.distill_patience
-                then = "distillation ends" if ends else f"the next stage goes on from stage {phase['kept']}'s students"
-                self.log(f"DAgger stage {phase['stages']}: validation {score:.0%}, not better; {then}")
+                self.log(f"DAgger stage {phase['stages']}: validation {score:.0%}, not better; distillation ends")
                 self.save()
-                continue
+                break
             students, phase["best"], phase["kept"] = candidate, score, phase["stages"]
             self.log(f"DAgger stage {phase['stages']}: validation {score:.0%}, kept")
             self.save(students)
