@@ -32,7 +32,7 @@ def test_the_first_failed_macro_step_ends_the_episode() -> None:
     config = profile_config("smoke", inputs="state")
     plan = t_tool_plan(resolve_scene(config.scene))
     idle_first = lambda world: IdleFirst(world)  # noqa: E731 (ManagerEnv builds it on its own world)
-    # layouts 6 and 7: the oracle solves them (it solves 96 of 100), but its first attempt sits still
+    # IdleFirst sits still on every other attempt, so each episode meets an idle macro-step that fails
     result = evaluate_sequence(config, plan, idle_first, episodes=2, seed=6, max_worker_steps=100)
     assert result.overall_success == 0.0
     for episode in result.per_episode:  # the records stop at the first failure, before the plan's end
