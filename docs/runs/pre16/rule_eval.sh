@@ -1,0 +1,9 @@
+#!/usr/bin/env bash
+# rule_eval.sh NAME DIR...: the agents of DIR... on the rule's 200 validation layouts
+# (1,000,000,050 + i), first failure ends an episode; tables into runs/pre16/rule-NAME.
+set -u
+cd /work/main
+export SDL_VIDEODRIVER=dummy OMP_NUM_THREADS=1 PYTHONPATH=/work/main
+name=$1; shift
+/work/main/.venv/bin/flatland-eval "$@" --seed 1000000050 --episodes 200 --no-baselines \
+    --out runs/pre16/rule-$name > runs/pre16/rule-$name.log 2>&1
