@@ -8,7 +8,8 @@ arm() {
   while [ ! -d $D/$1-stage1 ]; do sleep 20; done
   echo "$(date -u +%T) start $1" >> $D/queue.log
   nice -n 19 $T --resume --out $D/$1-stage1 > $D/$1.log 2>&1
-  echo "$(date -u +%T) end $1 rc=$?" >> $D/queue.log
+  rc=$?
+  echo "$(date -u +%T) end $1 rc=$rc" >> $D/queue.log
 }
 arm vp-s20 &
 arm vp-s21 &
