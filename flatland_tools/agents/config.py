@@ -72,8 +72,8 @@ class PipelineConfig:
     distill_final_epochs: int = 6
     """Passes over all labelled data after a stage's last round (learning rate falling to 0)."""
     distill_stop_success: float = 0.95
-    """A macro-step's DAgger rounds end once two rounds in a row, the student acting alone,
-    succeeded at least this often (fraction of episodes; above 1: never)."""
+    """A macro-step's DAgger rounds end once two rounds in a row after the first, the student acting
+    alone, succeeded at least this often (fraction of episodes; above 1: never)."""
     distill_own_episodes: int = 100
     """From the second stage on: training layouts on which the students run their own sequence;
     the states they reach join the teacher's start states."""

@@ -8,6 +8,7 @@ import torch
 
 from flatland_tools.agents.hierarchy.distill import (
     DistillConfig,
+    _mastered,
     distill_trainer,
     distill_worker,
     imitation_loss,
@@ -46,6 +47,27 @@ def test_student_loss_falls_while_imitating_a_state_teacher() -> None:
     assert history["env_steps"] == 3 * 256
     assert history["loss"][-1] < 0.5 * history["loss"][0]
     assert "final_loss" not in history
+
+
+def test_the_first_round_never_counts_towards_mastery() -> None:
+    assert not _mastered([1.0, 1.0], stop_success=0.95)  # only one round after the first
+    assert _mastered([1.0, 0.96, 0.97], stop_success=0.95)
+    assert not _mastered([1.0, 0.96, 0.90], stop_success=0.95)
+    assert not _mastered([0.2, 0.97, 0.96, 0.50], stop_success=0.95)  # the last two must both reach it
+
+
+def test_a_continued_student_trains_two_rounds_after_the_first_before_it_stops() -> None:
+    # beta 0 (a student that goes on from an earlier stage acts from the first round); every round
+    # that ends an episode reaches a stop fraction of 0, so the rounds end after the third
+    config = profile_config("smoke", inputs="vision+proprio", worker_max_steps=10)
+    macro = MacroStep("pair", "right.hand", "crossbar.0")
+    student = HRLTrainer(config).worker(macro)
+    dcfg = DistillConfig(
+        rounds=5, steps_per_round=64, num_envs=2, epochs=1, minibatch_size=32, beta=0.0, stop_success=0.0
+    )
+    history = distill_worker(config, macro, None, StateKeyPolicy(_varying_teacher()), student, dcfg)
+    assert len(history["success"]) == 3
+    assert history["env_steps"] == 3 * 64
 
 
 def test_final_epochs_fit_the_aggregated_data_further_with_a_falling_learning_rate(

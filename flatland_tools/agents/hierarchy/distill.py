@@ -74,8 +74,8 @@ class DistillConfig:
     """Passes over the whole aggregated data set after the last round, with the learning rate
     falling linearly to 0 over them (0: none)."""
     stop_success: float = 1.0
-    """A macro-step's rounds end early once two rounds in a row, with the student acting alone,
-    had at least this fraction of successful episodes (above 1: never)."""
+    """A macro-step's rounds end early once two rounds in a row after the first, with the student
+    acting alone, had at least this fraction of successful episodes (above 1: never)."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -141,7 +141,8 @@ def distill_worker(
 ) -> dict[str, Any]:
     """DAgger for one macro-step: `student` (pixels) imitates `teacher` (a state-input policy).
 
-    Returns per-round ``success`` (fraction of finished episodes that succeeded, student acting)
+    Returns per-round ``success`` (the fraction of the episodes that ended in the round that
+    succeeded; in the first round the teacher may act, and only episodes shorter than the round end)
     and ``loss`` (mean imitation loss), plus ``env_steps`` and ``time_s``; with `final_epochs`,
     also ``final_loss``, the mean loss of each final pass.
     """
@@ -158,7 +159,7 @@ def distill_worker(
     total = dcfg.rounds * (dcfg.steps_per_round // dcfg.num_envs) * dcfg.num_envs
     bar = tqdm(total=total, desc=f"DAgger {macro.label}", unit="label", leave=False, mininterval=1)
     for round_index in range(dcfg.rounds):
-        if _mastered(history["success"], dcfg, student_alone_from=1 if dcfg.beta > 0 else 0):
+        if _mastered(history["success"], dcfg.stop_success):
             break
         beta = dcfg.beta if round_index == 0 else 0.0
         finished: list[bool] = []
@@ -197,11 +198,14 @@ def distill_worker(
     return history
 
 
-def _mastered(success: list[float], dcfg: DistillConfig, student_alone_from: int) -> bool:
-    """Whether the last two rounds (of those from `student_alone_from` on, where the student acted
-    alone) both reached `DistillConfig.stop_success`."""
-    alone = success[student_alone_from:]
-    return len(alone) >= 2 and all(s >= dcfg.stop_success for s in alone[-2:])
+def _mastered(success: list[float], stop_success: float) -> bool:
+    """Whether the last two rounds after the first both reached `stop_success`.
+
+    The first round never counts: it may mix in the teacher's actions (`DistillConfig.beta`), and its
+    episodes all start with it, so only those that end within its ``steps_per_round / num_envs``
+    steps are counted, which leaves out most failures (they run to the step limit)."""
+    later = success[1:]
+    return len(later) >= 2 and all(s >= stop_success for s in later[-2:])
 
 
 def _fit_epoch(
