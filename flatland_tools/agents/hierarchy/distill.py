@@ -201,9 +201,8 @@ def distill_worker(
 def _mastered(success: list[float], stop_success: float) -> bool:
     """Whether the last two rounds after the first both reached `stop_success`.
 
-    The first round never counts: it may mix in the teacher's actions (`DistillConfig.beta`), and its
-    episodes all start with it, so only those that end within its ``steps_per_round / num_envs``
-    steps are counted, which leaves out most failures (they run to the step limit)."""
+    The first round never counts: it may mix in the teacher's actions (`DistillConfig.beta`), and it
+    counts only the episodes that end within its ``steps_per_round / num_envs`` steps."""
     later = success[1:]
     return len(later) >= 2 and all(s >= stop_success for s in later[-2:])
 
