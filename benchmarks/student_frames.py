@@ -23,9 +23,8 @@ from flatland_tools.agents.networks import WorkerNet
 PROPRIO = 12  # joint angles and velocities of both arms, per frame
 
 
-def step_seconds(frames: int, use_proprio: bool, batch: int, repeats: int, precision: str = "float32") -> float:
-    """Median seconds of one training step of a fresh `WorkerNet` on random images (2 warm-up steps),
-    its forward pass in `precision` (``float32`` or ``bfloat16`` autocast, as distillation's)."""
+def step_seconds(frames: int, use_proprio: bool, batch: int, repeats: int) -> float:
+    """Median seconds of one training step of a fresh `WorkerNet` on random images (2 warm-up steps)."""
     torch.manual_seed(0)
     net = WorkerNet(image_shape=(frames, 84, 84, 3), use_proprio=use_proprio, proprio_dim=PROPRIO * frames)
     optimizer = torch.optim.Adam(net.parameters(), lr=3e-4)
@@ -37,9 +36,8 @@ def step_seconds(frames: int, use_proprio: bool, batch: int, repeats: int, preci
     times = []
     for _ in range(repeats + 2):
         start = time.perf_counter()
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bfloat16"):
-            mean, _ = net(obs)
-        loss = F.mse_loss(mean.float(), target)
+        mean, _ = net(obs)
+        loss = F.mse_loss(mean, target)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()

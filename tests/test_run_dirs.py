@@ -175,7 +175,6 @@ def test_every_json_a_run_and_its_evaluation_write_is_strict_and_files_follow_th
         ({"scene": "nowhere"}, "unknown scene 'nowhere'"),
         ({"pipeline": {"validate_every": 0}}, "'pipeline.validate_every' must be at least 1"),
         ({"pipeline": {"target_success": 2}}, "'pipeline.target_success' must be between 0 and 1"),
-        ({"pipeline": {"distill_precision": "half"}}, "'pipeline.distill_precision' must be one of"),
         ({"pipeline": 3}, "'pipeline' must be an object"),
         ({"pipline": {}}, "unknown config field(s) ['pipline']"),
     ],

@@ -15,8 +15,6 @@ PLANS = ("ways_home", "greedy")
 INPUTS = ("vision+proprio", "vision", "state")
 BACKENDS = ("pymunk", "pybullet")
 CAMERAS = ("auto", "schematic", "native")
-PRECISIONS = ("float32", "bfloat16")
-"""Arithmetic of the pixel students' training minibatches (`PipelineConfig.distill_precision`)."""
 PIXEL_ONLY_FIELDS = frozenset({"frame_stack", "camera"})
 """`HRLConfig` fields that only pixel workers read (a state-input run ignores them)."""
 
@@ -76,9 +74,6 @@ class PipelineConfig:
     distill_stop_success: float = 0.95
     """A macro-step's DAgger rounds end once two rounds in a row after the first, the student acting
     alone, succeeded at least this often (fraction of episodes; above 1: never)."""
-    distill_precision: str = "float32"
-    """Arithmetic of the students' training minibatches: ``float32``, or ``bfloat16`` (autocast;
-    weights and acting stay float32; faster on CPUs with AVX512-BF16 or AMX, slower on others)."""
     distill_own_episodes: int = 100
     """From the second stage on: training layouts on which the students run their own sequence;
     the states they reach join the teacher's start states."""
@@ -215,7 +210,6 @@ class HRLConfig:
         check_device_name(self.device, "config field 'device'")
         _one_of("novelty_mode", self.novelty_mode, ("first_visit", "inverse_sqrt"))
         _one_of("pipeline.teacher_inputs", self.pipeline.teacher_inputs, ("state", "same"))
-        _one_of("pipeline.distill_precision", self.pipeline.distill_precision, PRECISIONS)
         for name, low in (
             ("seed", 0),
             ("iterations", 0),

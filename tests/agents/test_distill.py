@@ -49,28 +49,6 @@ def test_student_loss_falls_while_imitating_a_state_teacher() -> None:
     assert "final_loss" not in history
 
 
-def test_bfloat16_students_train_their_convolutions_in_bfloat16_and_act_in_float32() -> None:
-    config = profile_config("smoke", inputs="vision+proprio", worker_max_steps=40)
-    macro = MacroStep("pair", "right.hand", "crossbar.0")
-    student = HRLTrainer(config).worker(macro)
-    seen: list[tuple[bool, torch.dtype]] = []  # (gradients on, dtype) of the first convolution's output
-    first_conv = next(m for m in student.net.modules() if isinstance(m, torch.nn.Conv2d))
-    first_conv.register_forward_hook(lambda _m, _i, out: seen.append((torch.is_grad_enabled(), out.dtype)))
-    dcfg = DistillConfig(
-        rounds=3, steps_per_round=256, num_envs=2, epochs=4, minibatch_size=64, beta=1.0, precision="bfloat16"
-    )
-    history = distill_worker(config, macro, None, StateKeyPolicy(_varying_teacher()), student, dcfg)
-    assert {dtype for grad, dtype in seen if grad} == {torch.bfloat16}  # training minibatches
-    assert {dtype for grad, dtype in seen if not grad} == {torch.float32}  # acting
-    assert all(p.dtype == torch.float32 for p in student.net.parameters())
-    assert history["loss"][-1] < 0.5 * history["loss"][0]
-
-
-def test_distill_precision_must_be_named() -> None:
-    with pytest.raises(ValueError, match="precision must be one of \\['float32', 'bfloat16'\\]"):
-        DistillConfig(precision="float16")
-
-
 def test_the_first_round_never_counts_towards_mastery() -> None:
     assert not _mastered([1.0, 1.0], stop_success=0.95)  # only one round after the first
     assert _mastered([1.0, 0.96, 0.97], stop_success=0.95)

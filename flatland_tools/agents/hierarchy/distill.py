@@ -39,7 +39,6 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from flatland_tools.agents.buffers import obs_to_tensor
-from flatland_tools.agents.config import PRECISIONS
 from flatland_tools.agents.devices import module_device, resolve_device, to_cpu
 from flatland_tools.agents.hierarchy.trainer import HRLConfig, HRLTrainer, Node, Worker, make_subtask_env
 from flatland_tools.agents.processes import exit_with_parent
@@ -77,13 +76,6 @@ class DistillConfig:
     stop_success: float = 1.0
     """A macro-step's rounds end early once two rounds in a row after the first, with the student
     acting alone, had at least this fraction of successful episodes (above 1: never)."""
-    precision: str = "float32"
-    """Arithmetic of the students' training minibatches: ``float32``, or ``bfloat16`` (autocast;
-    the weights stay float32, acting stays float32)."""
-
-    def __post_init__(self) -> None:
-        if self.precision not in PRECISIONS:
-            raise ValueError(f"DistillConfig.precision must be one of {list(PRECISIONS)}, got {self.precision!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -187,7 +179,7 @@ def distill_worker(
         history["env_steps"] += (dcfg.steps_per_round // dcfg.num_envs) * dcfg.num_envs
         bar.update((dcfg.steps_per_round // dcfg.num_envs) * dcfg.num_envs)
         samples = dcfg.epochs * dcfg.steps_per_round
-        losses = [_fit_epoch(student.net, data, optimizer, dcfg.minibatch_size, generator, samples, dcfg.precision)]
+        losses = [_fit_epoch(student.net, data, optimizer, dcfg.minibatch_size, generator, samples)]
         history["success"].append(float(np.mean(finished)) if finished else float("nan"))
         history["loss"].append(float(np.mean(losses)))
         bar.set_postfix_str(
@@ -201,9 +193,7 @@ def distill_worker(
         for epoch in range(dcfg.final_epochs):
             for group in optimizer.param_groups:
                 group["lr"] = dcfg.learning_rate * (1.0 - epoch / dcfg.final_epochs)
-            history["final_loss"].append(
-                _fit_epoch(student.net, data, optimizer, dcfg.minibatch_size, generator, precision=dcfg.precision)
-            )
+            history["final_loss"].append(_fit_epoch(student.net, data, optimizer, dcfg.minibatch_size, generator))
     history["time_s"] = time.perf_counter() - start
     return history
 
@@ -224,16 +214,13 @@ def _fit_epoch(
     batch_size: int,
     generator: torch.Generator,
     samples: int | None = None,
-    precision: str = "float32",
 ) -> float:
-    """Imitation-loss minibatches over `samples` samples of `data` (default: one pass), their
-    forward passes in `precision` (`DistillConfig.precision`); returns their mean loss."""
+    """Imitation-loss minibatches over `samples` samples of `data` (default: one pass); returns
+    their mean loss."""
     losses = []
-    device_type = module_device(net).type
     for batch_obs, batch_actions in data.minibatches(batch_size, generator, samples):
-        with torch.autocast(device_type, dtype=torch.bfloat16, enabled=precision == "bfloat16"):
-            mean, _ = net(batch_obs)
-        loss = imitation_loss(mean.float(), batch_actions)
+        mean, _ = net(batch_obs)
+        loss = imitation_loss(mean, batch_actions)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()

@@ -364,7 +364,6 @@ class Pipeline:
                 final_epochs=p.distill_final_epochs,
                 buffer_size=p.distill_buffer,
                 stop_success=p.distill_stop_success,
-                precision=p.distill_precision,
             )
             candidate, report = distill_trainer(teacher, self.config.inputs, dcfg, log=self.log, students=students)
             score = evaluate_labels(candidate, plan, p.validation_episodes, VALIDATION).overall_success
