@@ -9,6 +9,7 @@ import torch
 from flatland_tools.agents.hierarchy.distill import (
     DistillConfig,
     _mastered,
+    _sequence_nodes,
     distill_trainer,
     distill_worker,
     imitation_loss,
@@ -16,7 +17,7 @@ from flatland_tools.agents.hierarchy.distill import (
 )
 from flatland_tools.agents.hierarchy.trainer import HRLTrainer, StateKeyPolicy, profile_config
 from flatland_tools.agents.networks import MLPActorCritic
-from flatland_tools.world import MacroStep, PhysicsError, World
+from flatland_tools.world import GOAL, PAIR, RELEASE, MacroStep, PhysicsError, World
 
 
 def test_imitation_loss_by_hand() -> None:
@@ -47,6 +48,20 @@ def test_student_loss_falls_while_imitating_a_state_teacher() -> None:
     assert history["env_steps"] == 3 * 256
     assert history["loss"][-1] < 0.5 * history["loss"][0]
     assert "final_loss" not in history
+
+
+def test_the_distilled_steps_go_on_past_a_release_that_leaves_the_abstract_state_as_it_was() -> None:
+    trainer = HRLTrainer(profile_config("smoke", inputs="state"))
+    steps = trainer.macro_steps
+    grasp, other = [m for m in steps if m.kind == PAIR and m.a.endswith(".hand")][:2]
+    release = next(m for m in steps if m.kind == RELEASE)
+    drag = next(m for m in steps if m.kind == GOAL)
+    after = (1, *trainer.root[1:])  # the abstract state the grasp led to
+    trainer.reached[(trainer.root, steps.index(grasp))] = (after, 1.0)
+    trainer.chosen_plan = (grasp.label, release.label, drag.label)  # the release moves nothing
+    assert _sequence_nodes(trainer) == [(grasp, trainer.root), (release, after), (drag, after)]
+    trainer.chosen_plan = (grasp.label, other.label, drag.label)  # a pair never seen to move ends it
+    assert _sequence_nodes(trainer) == [(grasp, trainer.root), (other, after)]
 
 
 def test_the_first_round_never_counts_towards_mastery() -> None:

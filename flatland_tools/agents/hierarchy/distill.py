@@ -361,14 +361,17 @@ def sequence_worker_keys(trainer: HRLTrainer) -> list[str]:
 
 
 def _sequence_nodes(teacher: HRLTrainer) -> list[tuple[MacroStep, Node]]:
-    """The teacher's sequence with the abstract state each macro-step starts from (via `reached`)."""
+    """The teacher's sequence with the abstract state each macro-step starts from (via `reached`),
+    up to the first macro-step never seen to move the abstract state; a release there (an empty
+    hand's, which leaves the abstract state as it was) does not end it."""
     out, node = [], teacher.root
     for macro in teacher.sequence():
         out.append((macro, node))
         reached = teacher.reached.get((node, teacher.macro_steps.index(macro)))
-        if reached is None or reached[0] == node:
+        if reached is not None and reached[0] != node:
+            node = reached[0]
+        elif macro.kind != RELEASE:
             break
-        node = reached[0]
     return out
 
 
