@@ -50,14 +50,8 @@ MAGNET_TYPE = 7
 class PymunkOptions:
     """Numerics of the 2D engine (units: metres, seconds).
 
-    The defaults are the fewest substeps and iterations found that keep the scene's physics right
-    (tests/backends/test_speed_settings.py; 240 solver passes a control step, as the old 12 x 20):
-    at 4-5 substeps the oracle's drags fail (75-91/100: a 3 cm tool moving ~2 cm a substep slips past
-    the target); at 6 substeps with 10-30 iterations (and at 8 x 15-20, 10 x 10-15) random actions
-    push a tool through a wall or pull a closed arm-tool-arm chain apart every ~20,000 control steps
-    (none in 60,000 at 6 x 40 and at 12 x 20), a held tool yields 15 mrad / 20 mm at its weld when
-    the arm hits a joint limit (at 10-15), and a commanded shoulder rings (rate 12% off at 10).
-    12 x 10 holds the walls but lets that weld yield 7 mm.
+    The defaults are the fewest substeps and iterations that keep the scene's physics right, as
+    tests/backends/test_speed_settings.py checks (the settings measured: docs/experiments.md).
     """
 
     substeps: int = 6
@@ -224,8 +218,7 @@ class PymunkBackend:
     def _add_arm_joints(self, arm, links: list[pymunk.Body]) -> None:
         """Pivots, then joint limits, then motors, each from shoulder to wrist: Chipmunk solves
         constraints in the order they were added, and this order tracks the commanded joint rates
-        best at few iterations (at 6 substeps and 10 iterations: a shoulder rate within 6% after two
-        control steps, against 12% when each joint's pivot, limit and motor come together)."""
+        best at few iterations (docs/experiments.md)."""
         static = self._space.static_body
         parents = [static, links[0], links[1]]
         pivots, limits, motors = [], [], []

@@ -37,7 +37,7 @@ def test_arms_come_in_order_and_an_unfinished_run_counts_as_zero(tmp_path: Path)
     assert lines[0].startswith("| arm | seed 10 | seed 11 | mean ± std | DDQN greedy | way home found |")
     # base: (90 + 50) / 2 = 70, std 20; discovery 0.2M and 0.6M -> 0.40M; 10 minutes a run
     assert lines[2] == "| `base` | 90% | 50% | 70.0 ± 20.0% | 0.0 ± 0.0% | 2/2 | 0.40M | 1.50M | 10 |"
-    # no_masks: seed 11 unfinished -> shown —, counted 0: (20 + 0) / 2 = 10 ± 10
+    # no_masks: the run without a result is shown —, counted 0: (20 + 0) / 2 = 10 ± 10
     assert lines[3] == "| `no_masks` | 20% | — | 10.0 ± 10.0% | 0.0 ± 0.0% | 1/2 | 1.00M | 1.50M | 10 |"
 
 

@@ -46,7 +46,7 @@ def test_rows_from_both_kinds_of_source(tmp_path: Path) -> None:
     assert lines[0] == "| condition | inputs | seed 2 | seed 3 | mean ± std | env steps (3D) | minutes (3D) |"
     # (10 + 30) / 2 = 20 ± 10; nothing trained on the target backend
     assert lines[2] == "| zero-shot | vision+proprio | 10% (90/50/—) | 30% (100/30) | 20.0 ± 10.0% | 0.00M | 0 |"
-    # seed 3 did not finish: counted 0 -> 40 ± 40; env steps 0.4M, 50 minutes each
+    # the fixture's second fine-tuned run has no eval: counted 0 -> 40 ± 40; env steps 0.4M, 50 minutes each
     # a sub-task that no episode reached reads "—", whether NaN (eval.json) or null (tables.json)
     assert lines[3] == "| zero-shot | vision | 0% (0/—) | — | 0.0 ± 0.0% (1 of 2 seeds) | 0.00M | 0 |"
     assert lines[4] == "| fine-tuned | vision+proprio | 80% (100/80) | not finished | 40.0 ± 40.0% | 0.40M | 50 |"
