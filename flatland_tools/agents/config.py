@@ -43,9 +43,6 @@ class PipelineConfig:
     """Chained polish rounds along the plan at most (each from k fresh training layouts)."""
     practice_rounds: int = 10
     """Practice rounds at most (polish in which every worker along the plan trains a chunk)."""
-    practice_learning_rate: float = 0.0
-    """PPO learning rate (Adam step size) of the workers trained in practice rounds (0: the rate
-    of discovery and polish, ``ppo.learning_rate``)."""
     practice_min_rounds: int = 0
     """Practice rounds that the env-step budget does not cut short: a run whose discovery and polish
     spent `budget_steps` practises this many rounds all the same (0: the budget ends practice)."""
@@ -264,7 +261,6 @@ class HRLConfig:
         ):
             _fraction(name, self._get(name))
         _finite("pipeline.distill_stop_success", self.pipeline.distill_stop_success, nonnegative=True)
-        _finite("pipeline.practice_learning_rate", self.pipeline.practice_learning_rate, nonnegative=True)
         for name in ("novelty_scale", "goal_reward", "goal_approach_scale", "progress_scale", "decision_cost"):
             _finite(name, self._get(name), nonnegative=True)
         for name in ("ppo.learning_rate", "ddqn.learning_rate"):

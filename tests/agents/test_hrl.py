@@ -87,7 +87,7 @@ def test_training_goes_on_while_the_worker_improves(
     worker = trainer.worker(trainer.macro_steps[0])
     feed = iter(zip(returns, successes, strict=True))
 
-    def fake_train(w: object, pool: object, learning_rate: float | None = None) -> dict:
+    def fake_train(w: object, pool: object) -> dict:
         r, s = next(feed)
         worker.rewards.append(r)
         worker.success.append(s)
@@ -158,7 +158,7 @@ def test_a_worker_that_partly_succeeds_is_trained_again(
     k = trainer.config.k_start_states
     trainings: list[Worker] = []
     tries = iter(wins_per_try)
-    monkeypatch.setattr(trainer, "train_worker_while_improving", lambda w, pool, rate: trainings.append(w) or 1)
+    monkeypatch.setattr(trainer, "train_worker_while_improving", lambda w, pool: trainings.append(w) or 1)
 
     def scripted_runs(w: Worker, macro: object, pool: object, in_turn: bool = False) -> list[tuple]:
         wins = next(tries)
@@ -212,14 +212,3 @@ def test_overlapped_worker_training_trains_the_worker_and_continues_its_optimize
     )
     adam_steps = {float(s["step"]) for s in worker.optimizer.state.values()}
     assert adam_steps == {2.0 * updates_per_chunk}  # the worker's own optimizer, continued
-
-
-def test_a_chunk_trains_at_the_rate_asked_and_the_next_at_the_configured_one_again() -> None:
-    trainer = HRLTrainer(profile_config("smoke", inputs="state"))
-    worker = trainer.worker(next(m for m in trainer.macro_steps if m.kind == "pair"), trainer.root)
-    configured = trainer.config.ppo.learning_rate
-    slow = trainer.train_worker(worker, None, learning_rate=configured / 4)
-    assert {u["learning_rate"] for u in slow["updates"]} == {configured / 4}
-    assert worker.optimizer.param_groups[0]["lr"] == configured / 4
-    again = trainer.train_worker(worker, None)
-    assert {u["learning_rate"] for u in again["updates"]} == {configured}

@@ -29,7 +29,7 @@ def test_the_plan_replays_the_way_home_that_worked_best(monkeypatch: pytest.Monk
     longer, shorter = (steps[1].label, steps[2].label, steps[0].label), (steps[3].label, steps[0].label)
     outcomes = [(shorter, True), (longer, True), (longer, True)]  # (start state's history, drag worked)
 
-    def goal_runs(worker: object, pool: object, *_: object, **__: object) -> list[tuple]:
+    def goal_runs(worker: object, pool: object, *_: object) -> list[tuple]:
         return [
             (won, 10, dataclasses.replace(start, history=(*h, drag)), goal_node if won else a, 1.0)
             for h, won in outcomes
@@ -61,7 +61,7 @@ def test_polish_follows_a_plan_longer_than_a_manager_episode(monkeypatch: pytest
     nodes.append((*nodes[3][:-1], 1))
     start = run_worker(trainer.config, None, plan[0], None, seed=0)[0][2]
 
-    def each_step_works(worker: Worker, pool: object, *_: object, **__: object) -> list[tuple]:
+    def each_step_works(worker: Worker, pool: object, *_: object) -> list[tuple]:
         reached = nodes[plan.index(worker.macro) + 1]
         return [(True, 10, start, reached, 1.0)] * trainer.config.k_start_states
 
@@ -85,7 +85,7 @@ def test_chained_polish_starts_each_macro_step_where_the_last_one_ended(monkeypa
     trainer.pools = {nodes[1]: [saved], nodes[2]: [saved]}
     starts_seen: list[list | None] = []
 
-    def each_step_works(worker: Worker, pool: list | None, *_: object, **__: object) -> list[tuple]:
+    def each_step_works(worker: Worker, pool: list | None, *_: object) -> list[tuple]:
         starts_seen.append(pool)
         i = plan.index(worker.macro)
         end = dataclasses.replace(fresh, history=(f"end of step {i}",))
@@ -116,9 +116,7 @@ def test_chained_polish_trains_from_the_states_gathered_at_its_place_in_the_plan
     rounds = iter(range(100))
     current = {"round": 0}
 
-    def fails_at_the_drag(
-        worker: Worker, pool: list | None, train_from: list | None, in_turn: bool, **_: object
-    ) -> list[tuple]:
+    def fails_at_the_drag(worker: Worker, pool: list | None, train_from: list | None, in_turn: bool) -> list[tuple]:
         calls.append((pool, train_from, in_turn))
         i = plan.index(worker.macro)
         if i == 0:
@@ -175,7 +173,7 @@ def test_chained_polish_tallies_each_round_and_searches_after_a_failing_one(monk
     fresh = run_worker(cfg, None, plan[0], None, seed=0)[0][2]
     drag_wins = iter([[False] * k, [True] * (k - 1) + [False]])  # round 1 fails at the drag, round 2 not
 
-    def scripted(worker: Worker, pool: list | None, train_from: list | None, in_turn: bool, **_: object) -> list[tuple]:
+    def scripted(worker: Worker, pool: list | None, train_from: list | None, in_turn: bool) -> list[tuple]:
         searching = not in_turn and (worker.macro != plan[0] or trainer.node != root)  # polish runs in turn
         if searching:
             return [(False, 10, fresh, trainer.node, 0.0)] * k
@@ -197,7 +195,7 @@ def test_chained_polish_tallies_each_round_and_searches_after_a_failing_one(monk
 
 @pytest.mark.parametrize("practice", [True, False])
 def test_practice_trains_every_worker_along_the_plan(monkeypatch: pytest.MonkeyPatch, practice: bool) -> None:
-    trainer = HRLTrainer(profile_config("smoke", inputs="state", pipeline={"practice_learning_rate": 1e-4}))
+    trainer = HRLTrainer(profile_config("smoke", inputs="state"))
     root, k = trainer.root, trainer.config.k_start_states
     step = next(m for m in trainer.macro_steps if m.kind == "pair")
     drag = next(m for m in trainer.macro_steps if m.kind == "goal")
@@ -207,14 +205,12 @@ def test_practice_trains_every_worker_along_the_plan(monkeypatch: pytest.MonkeyP
     trainer.worker(drag, nodes[1]).steps = 100
     fresh = run_worker(trainer.config, None, step, None, seed=0)[0][2]
     trained: list[str] = []
-    rates: list[float | None] = []
 
     def works(worker: Worker | None, macro: object, *_args: object, **_kwargs: object) -> list[tuple]:
         return [(True, 10, fresh, nodes[1] if macro == step else (*nodes[1][:-1], 1), 1.0)] * k
 
-    def train_and_run(worker: Worker, *_args: object, learning_rate: float | None = None) -> list[tuple]:
+    def train_and_run(worker: Worker, *_args: object) -> list[tuple]:
         trained.append(worker.macro.label)
-        rates.append(learning_rate)
         return works(worker, worker.macro)
 
     monkeypatch.setattr(trainer, "_run", works)
@@ -223,4 +219,3 @@ def test_practice_trains_every_worker_along_the_plan(monkeypatch: pytest.MonkeyP
     homes = trainer.polish(1, practice=practice)
     assert homes == [1.0]
     assert trained == ([step.label, trainer.worker_key(drag, nodes[1])] if practice else [])
-    assert rates == ([1e-4, 1e-4] if practice else [])

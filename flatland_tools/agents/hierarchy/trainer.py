@@ -142,16 +142,9 @@ class HRLTrainer(PlanFollowing):
             self.workers[key] = Worker(macro, net, optimizer)
         return self.workers[key]
 
-    def train_worker(
-        self, worker: Worker, pool: list[WorldState] | None, learning_rate: float | None = None
-    ) -> dict[str, Any]:
-        """One chunk of PPO (`worker_steps` env steps) on `worker` from `pool`, at `learning_rate`
-        (None: ``ppo.learning_rate``)."""
+    def train_worker(self, worker: Worker, pool: list[WorldState] | None) -> dict[str, Any]:
         cfg = self.config
-        rate = cfg.ppo.learning_rate if learning_rate is None else learning_rate
-        ppo_cfg = PPOConfig(**{**cfg.ppo.to_dict(), "seed": TRAINING.draw(self.rng), "learning_rate": rate})
-        for group in worker.optimizer.param_groups:  # the optimizer goes on with its moments, at this rate
-            group["lr"] = rate
+        ppo_cfg = PPOConfig(**{**cfg.ppo.to_dict(), "seed": TRAINING.draw(self.rng)})
         env_fn = functools.partial(make_subtask_env, cfg, worker.macro, pool)  # picklable, for OverlappedPPO
         key = next(k for k, w in self.workers.items() if w is worker) if worker in self.workers.values() else ""
         hook = self.on_ppo_update
@@ -170,16 +163,14 @@ class HRLTrainer(PlanFollowing):
         worker.success.append(float(np.mean(success)) if success else math.nan)
         return stats
 
-    def train_worker_while_improving(
-        self, worker: Worker, pool: list[WorldState] | None, learning_rate: float | None = None
-    ) -> int:
+    def train_worker_while_improving(self, worker: Worker, pool: list[WorldState] | None) -> int:
         """Up to `max_chunks` chunks of `train_worker` (see `HRLConfig.max_chunks`): training stops at
         `success_threshold` or after two chunks in which neither the mean training return nor the
         training success rate reached a new best; returns chunks run."""
         cfg = self.config
         best, best_success, stale = -math.inf, 0.0, 0
         for chunk in range(1, max(1, cfg.max_chunks) + 1):
-            self.train_worker(worker, pool, learning_rate)
+            self.train_worker(worker, pool)
             mean_return, success = worker.rewards[-1], worker.success[-1]
             if not math.isnan(success) and success >= cfg.success_threshold:
                 return chunk
@@ -229,10 +220,7 @@ class HRLTrainer(PlanFollowing):
             if self._already_done(macro, pool):
                 runs = self._run(worker, macro, pool, in_turn)
             else:
-                rate = cfg.pipeline.practice_learning_rate if practice else 0.0
-                runs = self._train_and_run(
-                    self.worker(macro, self.node), pool, training_pool, in_turn, learning_rate=rate or None
-                )
+                runs = self._train_and_run(self.worker(macro, self.node), pool, training_pool, in_turn)
         successes = [r for r in runs if r[0]]
         rate = len(successes) / len(runs)
         steps = float(np.mean([r[1] for r in successes])) if successes else float(cfg.worker_max_steps)
@@ -309,15 +297,14 @@ class HRLTrainer(PlanFollowing):
         pool: list[WorldState] | None,
         train_from: list[WorldState] | None,
         in_turn: bool = False,
-        learning_rate: float | None = None,
     ) -> list[tuple]:
         """Train `worker` from `train_from` (`train_worker_while_improving`), run it k times from
         `pool`; while it shows promise but too few of the runs succeed, train and run it again (at
-        most `promising_retries` more times), training at `learning_rate` (None: ``ppo.learning_rate``).
-        Promise: some of the k runs, or some episodes of the last training chunk, succeeded."""
+        most `promising_retries` more times). Promise: some of the k runs, or some episodes of the
+        last training chunk, succeeded."""
         cfg = self.config
         for _ in range(1 + max(0, cfg.promising_retries)):
-            self.train_worker_while_improving(worker, train_from, learning_rate)
+            self.train_worker_while_improving(worker, train_from)
             runs = self._run(worker, worker.macro, pool, in_turn)
             rate = float(np.mean([r[0] for r in runs]))
             trained_success = worker.success[-1] if worker.success else math.nan
