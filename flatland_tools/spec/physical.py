@@ -1,26 +1,16 @@
 """Physical validation of a whole scene: the cross-field checks that keep both engines stable.
 
-Every bound here was found by experiment on both backends with their default numerics (pymunk 12
-substeps, PyBullet 24 substeps per control step), driving the paper's arms with full-speed random
-commands (held 10 control steps each) while the left hand holds a tool, and watching for bodies that
-leave the arena, arm joints that come apart, or NaN:
+Bounds (the measurements behind them: docs/experiments.md, "Physical bounds of a scene"):
 
-* ``physics.control_dt``: pymunk is stable up to 0.11 s and throws a tool through a wall at 0.12 s
-  (PyBullet: stable to 0.2 s, a tool escapes at 0.3 s; at 10 s pymunk gives NaN). Bound: 0.1 s.
-* joint turn per control step (``max_speed * control_dt``): 3 rad/s at 0.1 s (0.3 rad) and 2 rad/s
-  at 0.1 s (0.2 rad, joints 13 cm apart) fail; 1.5 rad/s at 0.1 s (the paper's 0.15 rad), 3 rad/s
-  at 0.05 s and 10 rad/s at 0.015 s are stable. Bound: 0.15 rad.
+* ``physics.control_dt`` at most 0.1 s;
+* joint turn per control step (``max_speed * control_dt``) at most 0.15 rad;
 * motor authority, ``max_torque / I`` with ``I = m L^2 / 3`` (a link about its joint, or a tool about
-  its end, the lightest things a motor swings): 44,000 rad/s^2 is stable, 67,000 rad/s^2 throws a
-  tool (torque x3, link masses / 3, or a tool 10x lighter than the paper's, all agree).
-  Bound: 45,000 rad/s^2 (the paper's scene: 22,000).
-* mass ratio: links 250x heavier than a tool are stable, 2500x lets a tool escape. Bound: 100x between
-  any two bodies.
-* gravity up to 1000 m/s^2 is stable on both engines (it only sets friction forces in 2D).
+  its end, the lightest things a motor swings), at most 45,000 rad/s^2;
+* mass ratio between any two bodies at most 100x.
 
-Geometry (no experiment needed): arms, tools and the target start inside the walls (at every jitter
-extreme); the target does not start in the goal band; it is within reach of an arm and all tools
-joined end to end; and, where ``target.needs_tool`` says so, out of reach of every bare hand.
+Geometry: arms, tools and the target start inside the walls (at every jitter extreme); the target
+does not start in the goal band; it is within reach of an arm and all tools joined end to end; and,
+where ``target.needs_tool`` says so, out of reach of every bare hand.
 """
 
 from __future__ import annotations
