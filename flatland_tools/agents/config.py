@@ -128,6 +128,9 @@ class HRLConfig:
     """Hide the macro-steps that cannot change the abstract state at a node (`agents/manager/masks.py`)."""
     mask_uncarried_pairs: bool = True
     """Also hide pairs of two points that no arm carries (two loose tools)."""
+    mask_fruitless_after: int = 0
+    """Decisions at a node in which every run of a macro-step failed, after which the manager no
+    longer picks that macro-step there, unless one of its runs there ever succeeded (0: never)."""
     skip_training_above: float = 0.8
     """An existing worker is first run k times at the node; if it succeeds at least this often it
     is not trained there."""
@@ -224,6 +227,7 @@ class HRLConfig:
             ("frame_stack", 1),
             ("eval_episodes", 1),
             ("torch_threads", 1),
+            ("mask_fruitless_after", 0),
             ("pipeline.budget_steps", 0),
             ("pipeline.discover_steps", 0),
             ("pipeline.polish_rounds", 0),

@@ -16,6 +16,8 @@ from flatland_tools.agents.hierarchy.trainer import (
     HRLTrainer,
     StateKeyPolicy,
     Worker,
+    count_fruitless,
+    is_fruitless,
     make_subtask_env,
     make_worker_net,
     profile_config,
@@ -64,6 +66,7 @@ def test_trainer_checkpoint_round_trip(tmp_path: Path) -> None:
         h: [s.history for s in p] for h, p in trainer.plan_pools.items()
     }
     assert restored.plan_tallies == trainer.plan_tallies
+    assert restored.fruitless == trainer.fruitless and trainer.fruitless  # every decision here counts
     obs = np.asarray(trainer.root, np.float32)
     torch.testing.assert_close(restored.manager.q_values(obs), trainer.manager.q_values(obs))
     # the two continue identically
@@ -133,6 +136,55 @@ def test_the_goal_is_tried_once_at_every_node_where_it_is_allowed() -> None:
     trainer._masks[masked][goal] = False  # not allowed there: nothing to try
     assert trainer._untried_goal(masked) is None
     assert HRLTrainer(profile_config("smoke", inputs="state"))._untried_goal(root) is None  # off by default
+
+
+@pytest.mark.parametrize(
+    ("count", "rate", "after"),
+    [
+        (0, 0.0, 1),  # a first decision in which every run failed
+        (2, 0.0, 3),
+        (2, 0.2, None),  # one run of five succeeded: never hidden
+        (None, 0.0, None),  # it succeeded there once: failures no longer count
+    ],
+)
+def test_fruitless_decisions_count_until_one_run_succeeds(count: int | None, rate: float, after: int | None) -> None:
+    assert count_fruitless(count, rate) == after
+
+
+def test_a_macro_step_that_failed_in_every_run_of_two_decisions_at_a_node_is_hidden_there() -> None:
+    assert not is_fruitless(None, 2) and not is_fruitless(1, 2) and is_fruitless(2, 2)
+    trainer = HRLTrainer(profile_config("smoke", inputs="state", mask_fruitless_after=2))
+    root = trainer.root
+    before = trainer.allowed(root).copy()
+    first, second = (int(i) for i in np.flatnonzero(before)[:2])
+    trainer.fruitless[(root, first)] = 2
+    trainer.fruitless[(root, second)] = None  # it once worked: kept
+    trainer.fruitless[((*root[:-1], 1), first)] = 5  # another node: not this one's business
+    allowed = trainer.allowed(root)
+    assert not allowed[first] and allowed[second] and (before | ~allowed).all() and allowed.sum() == before.sum() - 1
+    for i in np.flatnonzero(before):  # never all of them: then the scene's mask
+        trainer.fruitless[(root, int(i))] = 2
+    assert (trainer.allowed(root) == before).all()
+    off = HRLTrainer(profile_config("smoke", inputs="state"))
+    off.fruitless[(root, first)] = 9
+    assert off.allowed(root)[first]  # 0, the default: never hidden
+
+
+def test_every_decision_updates_its_fruitless_count(monkeypatch: pytest.MonkeyPatch) -> None:
+    trainer = HRLTrainer(profile_config("smoke", inputs="state", mask_fruitless_after=2))
+    root, k = trainer.root, trainer.config.k_start_states
+    action = int(np.flatnonzero(trainer.allowed(root))[0])
+    wins = iter([0, 0, 1])
+
+    def scripted(w: object, pool: object, train_from: object, in_turn: bool = False) -> list[tuple]:
+        n = next(wins)
+        return [(i < n, 10, None, root, 0.0) for i in range(k)]
+
+    monkeypatch.setattr(trainer, "_train_and_run", scripted)
+    for expected in (1, 2, None):
+        trainer.node, trainer.depth = root, 0
+        trainer.step(action)
+        assert trainer.fruitless[(root, action)] == expected
 
 
 @pytest.mark.parametrize(

@@ -85,6 +85,7 @@ def trainer_state_dict(trainer: HRLTrainer) -> dict[str, Any]:
         },
         "pools": [[list(node), [world_state_to_dict(s) for s in states]] for node, states in trainer.pools.items()],
         "competence": [[list(node), action, c] for (node, action), c in trainer.competence.items()],
+        "fruitless": [[list(node), action, n] for (node, action), n in trainer.fruitless.items()],
         "reached": [[list(node), action, list(nxt), rate] for (node, action), (nxt, rate) in trainer.reached.items()],
         "edges": [
             [list(node), action, list(nxt), rate, steps] for (node, action), (nxt, rate, steps) in trainer.edges.items()
@@ -182,6 +183,7 @@ def load_trainer(state: dict[str, Any], source: str = "checkpoint", device: str 
         for node, action, nxt, rate, steps in state["edges"]
     }
     trainer.competence = {(tuple(n), int(a)): float(c) for n, a, c in state.get("competence", [])}
+    trainer.fruitless = {(tuple(n), int(a)): None if k is None else int(k) for n, a, k in state.get("fruitless", [])}
     if "reached" in state:
         trainer.reached = {(tuple(n), int(a)): (tuple(x), float(r)) for n, a, x, r in state["reached"]}
     else:  # checkpoints from before `reached`: the edges whose latest attempt moved on

@@ -21,7 +21,9 @@ abstract state there, by rules that hold for any scene: a pair that can only tou
 (two points on one rigid body, two hands, a point and the target), a pair the magnet rule forbids
 at that node (a magnet already holds a partner), or a macro-step that already holds in every
 start state of the node (a release with an empty hand, a weld that exists); and, with
-``mask_uncarried_pairs``, a pair of two points that no arm carries (two loose tools).
+``mask_uncarried_pairs``, a pair of two points that no arm carries (two loose tools); and, with
+``mask_fruitless_after``, a macro-step that failed in every run of that many decisions at the node
+and never succeeded there.
 A worker that already succeeds at a node, wherever it learned (``skip_training_above``), is run
 there, not trained.
 """
@@ -104,6 +106,9 @@ class HRLTrainer(PlanFollowing):
         """Start-state history of target-to-goal runs -> [successes, runs]: how often the drag
         worked after each way of building the tool (see `goal_history`)."""
         self._masks: dict[Node, np.ndarray] = {}
+        self.fruitless: dict[tuple[Node, int], int | None] = {}
+        """(node, macro index) -> decisions there in which every run failed; None once a run there
+        succeeded (see `count_fruitless`)."""
         self.last_ends: list[WorldState] = []
         self.plan_pools: dict[tuple[str, ...], list[WorldState]] = {}
         """Plan prefix (macro-step labels) -> the latest end states of chained polish runs of that
@@ -251,6 +256,9 @@ class HRLTrainer(PlanFollowing):
         reward += cfg.progress_scale * progress if macro.kind != RELEASE else 0.0
         reward -= cfg.decision_cost
         self.edges[(self.node, action)] = (next_node, rate, steps)
+        if macro.kind != RELEASE:
+            key = (self.node, action)
+            self.fruitless[key] = count_fruitless(self.fruitless.get(key, 0), rate)
         if moved:
             self.reached[(self.node, action)] = (next_node, rate)
         elif (self.node, action) in self.reached:  # keep where it led, note how reliable it is now
@@ -333,8 +341,19 @@ class HRLTrainer(PlanFollowing):
         return known[int(self.rng.choice(len(known), p=weights / weights.sum()))]
 
     def allowed(self, node: Node) -> np.ndarray:
-        """Bool ``(n_macro_steps,)``: the macro-steps the manager may pick at `node` (computed on the
-        node's first visit from its start states, or from a fresh layout at the root)."""
+        """Bool ``(n_macro_steps,)``: the macro-steps the manager may pick at `node`: the scene's rules
+        (computed on the node's first visit from its start states, or from a fresh layout at the
+        root) less, with `mask_fruitless_after`, the fruitless ones (never all of them)."""
+        mask = self._scene_mask(node)
+        limit = self.config.mask_fruitless_after
+        if limit <= 0:
+            return mask
+        fruitless = np.array([is_fruitless(self.fruitless.get((node, i)), limit) for i in range(len(mask))])
+        narrowed = mask & ~fruitless
+        return narrowed if narrowed.any() else mask
+
+    def _scene_mask(self, node: Node) -> np.ndarray:
+        """The macro-steps the scene's rules allow at `node` (see `allowed`), cached per node."""
         if node not in self._masks:
             mask = np.ones(len(self.macro_steps), dtype=bool)
             if self.config.mask_macro_steps:
@@ -366,6 +385,19 @@ class HRLTrainer(PlanFollowing):
             metrics = self.step()
             if callback is not None:
                 callback(metrics)
+
+
+def count_fruitless(count: int | None, rate: float) -> int | None:
+    """A (node, macro-step)'s count of fruitless decisions after one whose runs succeeded at `rate`
+    (fraction): one more if none succeeded, None (for good) once one did."""
+    if count is None or rate > 0.0:
+        return None
+    return count + 1
+
+
+def is_fruitless(count: int | None, limit: int) -> bool:
+    """Whether a (node, macro-step) with `count` fruitless decisions is hidden at `limit` (>= 1)."""
+    return count is not None and count >= limit
 
 
 def _resolve(scene: str) -> SceneSpec:
