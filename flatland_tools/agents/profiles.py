@@ -14,7 +14,7 @@ from flatland_tools.agents.config import HRLConfig, deep_merge
 _PPO_8_ENVS = {"num_envs": 8, "num_steps": 128, "minibatch_size": 256, "update_epochs": 4, "anneal_lr": False}
 _PIPELINE_DISCOVERY = {
     # discovery settings shared by the quick and paper profiles: deeper manager episodes, more chunks for a
-    # worker that improves, restarts from known nodes, a drag worker per node
+    # worker that improves, restarts from known nodes, a drag worker per node, fruitless macro-steps hidden
     "max_chunks": 8,
     "max_depth": 8,
     "restart_from_known": 0.8,
@@ -22,6 +22,7 @@ _PIPELINE_DISCOVERY = {
     "try_goal_at_new_nodes": True,
     "promising_retries": 3,
     "search_decisions": 5,
+    "mask_fruitless_after": 2,
 }
 
 PROFILES: dict[str, dict[str, Any]] = {
