@@ -209,7 +209,8 @@ def init_trainer_from(state: dict[str, Any], config: HRLConfig, source: str = "c
     property of the scene, so ``--polish`` can follow the plan on the new backend; their success
     rates are re-measured there), and the macro-steps that last brought the target home
     (``goal_paths``). Left empty, since they are measured on one backend: the
-    start-state pools, the latest ``edges``, the workers' ``competence`` and training records.
+    start-state pools, the latest ``edges``, the workers' ``competence``, the ``fruitless`` counts
+    and the training records.
     Iteration and env-step counters start at 0.
     Raises ``ValueError`` if `config`'s scene or inputs differ from the checkpoint's.
     """
