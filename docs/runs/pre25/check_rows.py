@@ -1,6 +1,6 @@
 """Pre-registration 25's check: a run's metrics.csv against its earlier record, row by row but `wall_s`.
 
-python docs/runs/pre25/check_rows.py runs/pre25/vp-s3 docs/runs/pre8/vp-s3
+python docs/runs/pre25/check_rows.py NEW_RUN_DIR EARLIER_RECORD_DIR
 """
 
 from __future__ import annotations
