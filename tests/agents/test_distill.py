@@ -17,6 +17,8 @@ from flatland_tools.agents.hierarchy.distill import (
 )
 from flatland_tools.agents.hierarchy.trainer import HRLTrainer, StateKeyPolicy, profile_config
 from flatland_tools.agents.networks import MLPActorCritic
+from flatland_tools.oracle import run_macro_step
+from flatland_tools.spec import resolve_scene
 from flatland_tools.world import GOAL, PAIR, RELEASE, MacroStep, PhysicsError, World
 
 
@@ -62,6 +64,29 @@ def test_the_distilled_steps_go_on_past_a_release_that_leaves_the_abstract_state
     assert _sequence_nodes(trainer) == [(grasp, trainer.root), (release, after), (drag, after)]
     trainer.chosen_plan = (grasp.label, other.label, drag.label)  # a pair never seen to move ends it
     assert _sequence_nodes(trainer) == [(grasp, trainer.root), (other, after)]
+
+
+def test_each_place_in_the_plan_starts_where_most_of_its_chained_polish_states_are() -> None:
+    trainer = HRLTrainer(profile_config("smoke", inputs="state"))
+    steps = trainer.macro_steps
+    grasp = next(m for m in steps if m.label == "left.hand -> stem.1")
+    drag = next(m for m in steps if m.kind == GOAL)
+    world = World(resolve_scene(trainer.config.scene))
+    world.reset(np.random.default_rng(0))
+    fresh = world.get_state()
+    assert run_macro_step(world, grasp)[0]
+    held, holding = world.get_state(), world.abstract_state()
+    world.close()
+    assert holding != trainer.root
+    elsewhere = (*trainer.root[:-2], 1, 0)  # where the grasp led once, on another path
+    trainer.reached[(trainer.root, steps.index(grasp))] = (elsewhere, 1.0)
+    trainer.chosen_plan = (grasp.label, drag.label)
+    trainer.plan_pools[(grasp.label,)] = [held, fresh, held]  # two of three hold the stick
+    assert _sequence_nodes(trainer) == [(grasp, trainer.root), (drag, holding)]
+    trainer.reached.clear()  # the chained states alone carry the walk on
+    assert _sequence_nodes(trainer) == [(grasp, trainer.root), (drag, holding)]
+    trainer.plan_pools[(grasp.label,)] = [fresh, held]  # a tie: the first state's
+    assert _sequence_nodes(trainer) == [(grasp, trainer.root), (drag, trainer.root)]
 
 
 def test_the_first_round_never_counts_towards_mastery() -> None:
