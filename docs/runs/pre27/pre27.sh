@@ -3,7 +3,7 @@
 # cores, in the order 3, 1, 4, 0, 2 (lanes 3 -> 4 -> 2 and 1 -> 0), stopped at $STOP (first: 07:25
 # UTC on 2026-12-25). `bash pre27.sh` runs the vision + proprio runs; `bash pre27.sh vision` the
 # vision students from their state teachers (`pipeline.teacher_from`), each once its teacher's run
-# is past practice; `bash pre27.sh fresh` the fresh seeds 28 and 29 (vision + proprio), one per
+# is past practice, one after another (3, 1, 0, 2); `bash pre27.sh fresh` the fresh seeds 28 and 29 (vision + proprio), one per
 # core. Run again to go on: a run with a run directory resumes.
 cd /work/main
 export PYTHONPATH=/work/exp/pre27 SDL_VIDEODRIVER=dummy PYGAME_HIDE_SUPPORT_PROMPT=1 OMP_NUM_THREADS=1
@@ -36,6 +36,8 @@ run() {  # run SEED: start or resume $KIND-sSEED until it is done or the clock s
 lane() { for s in "$@"; do run "$s" || [ "$(date -u +%s)" -lt "$(date -u -d "$STOP" +%s)" ] || return; done; }
 if [ "$KIND" = fresh ]; then
   KIND=vp; lane 28 & lane 29 & wait
+elif [ "$KIND" = vision ]; then
+  lane 3 1 0 2  # one lane (the other core runs pre-registration 28's seed 4, which replaces v-s4)
 else
   lane 3 4 2 & lane 1 0 & wait
 fi

@@ -2,7 +2,8 @@
 # Pre-registration 28: pre-registration 27's seed 4 distilled again from its teacher with the walk
 # along the plan fixed (worktree of the plan's commit at /work/exp/pre28), then the rule: both
 # vision + proprio students on the 200 validation layouts from 1,000,000,050. `bash pre28.sh vision`
-# makes seed 4's vision student the same way (reported, not part of the rule). Run again to go on.
+# makes seed 4's vision student the same way (reported, not part of the rule). With STOP (a date
+# and time, UTC) the run is stopped then (Ctrl-C) and resumes when the script runs again.
 cd /work/main
 export PYTHONPATH=/work/exp/pre28 SDL_VIDEODRIVER=dummy PYGAME_HIDE_SUPPORT_PROMPT=1 OMP_NUM_THREADS=1
 D=runs/pre28
@@ -14,7 +15,8 @@ echo '{"pipeline": {"teacher_from": "runs/pre27/vp-s4"}}' > $D/teacher.json
 [ -f $D/$name/stage.json ] && args=(--resume)
 if ! grep -q '"stage": "done"' $D/$name/stage.json 2>/dev/null; then
   echo "$(date -u +%T) start $name ${args[*]}" >> $D/queue.log
-  /work/main/.venv/bin/flatland-train "${args[@]}" --out $D/$name >> $D/$name.log 2>&1
+  limit=(); [ -n "$STOP" ] && limit=(timeout --signal=INT $(( $(date -u -d "$STOP" +%s) - $(date -u +%s) )))
+  "${limit[@]}" /work/main/.venv/bin/flatland-train "${args[@]}" --out $D/$name >> $D/$name.log 2>&1
   echo "$(date -u +%T) end $name rc=$?" >> $D/queue.log
 fi
 rule() {  # rule NAME DIR: the agent of DIR on the rule's 200 validation layouts
