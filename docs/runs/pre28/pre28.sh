@@ -17,13 +17,15 @@ if ! grep -q '"stage": "done"' $D/$name/stage.json 2>/dev/null; then
   echo "$(date -u +%T) start $name ${args[*]}" >> $D/queue.log
   limit=(); [ -n "$STOP" ] && limit=(timeout --signal=INT $(( $(date -u -d "$STOP" +%s) - $(date -u +%s) )))
   "${limit[@]}" /work/main/.venv/bin/flatland-train "${args[@]}" --out $D/$name >> $D/$name.log 2>&1
-  echo "$(date -u +%T) end $name rc=$?" >> $D/queue.log
+  rc=$?
+  echo "$(date -u +%T) end $name rc=$rc" >> $D/queue.log
 fi
 rule() {  # rule NAME DIR: the agent of DIR on the rule's 200 validation layouts
   [ -f $D/rule-$1/tables.json ] && return
   /work/main/.venv/bin/flatland-eval "$2" --seed 1000000050 --episodes 200 --no-baselines \
     --out $D/rule-$1 > $D/rule-$1.log 2>&1
-  echo "$(date -u +%T) rule $1 rc=$?" >> $D/queue.log
+  local rc=$?
+  echo "$(date -u +%T) rule $1 rc=$rc" >> $D/queue.log
 }
 if [ "$KIND" = vp ] && grep -q '"stage": "done"' $D/vp-s4/stage.json; then
   rule base runs/pre27/vp-s4
