@@ -89,7 +89,7 @@ from flatland_tools.agents.hierarchy import distill
 def two_workers(teacher):  # a teacher whose sequence runs two learned workers
     return [(w.macro, teacher.root) for w in list(teacher.workers.values())[:2]]
 
-distill._sequence_nodes = two_workers
+distill.sequence_nodes = two_workers
 from flatland_tools.cli import train_main
 train_main()
 """

@@ -1,4 +1,5 @@
-"""Preallocated torch buffers: an on-policy :class:`RolloutBuffer` (PPO) and a :class:`ReplayBuffer` (DDQN).
+"""Preallocated torch buffers: an on-policy :class:`RolloutBuffer` (PPO), a :class:`ReplayBuffer`
+(DDQN) and a :class:`LabelledBuffer` (distillation).
 
 Observations keep the dtype of their gymnasium space (uint8 images stay uint8: a PPO rollout of
 8 x 128 stacked 4x84x84x3 frames is 87 MB as uint8, 347 MB as float32). ``Dict`` observation spaces
@@ -7,7 +8,7 @@ are stored as one tensor per key; ``Box`` spaces as a single tensor.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -16,7 +17,7 @@ import torch
 
 from flatland_tools.agents.networks import Obs
 
-__all__ = ["ReplayBuffer", "RolloutBuffer", "obs_to_tensor", "torch_dtype"]
+__all__ = ["LabelledBuffer", "ReplayBuffer", "RolloutBuffer", "obs_to_tensor", "torch_dtype"]
 
 
 def torch_dtype(dtype: Any) -> torch.dtype:
@@ -248,3 +249,49 @@ class ReplayBuffer:
         if "next_masks" in state:
             self.next_masks[:n] = state["next_masks"].to(self.device)
         self.size, self.pos = n, int(state["pos"])
+
+
+class LabelledBuffer:
+    """Ring buffer of (observation, action label) pairs, stored as tensors on `device`: DAgger's
+    student observations and their teacher's actions."""
+
+    def __init__(self, capacity: int, device: torch.device | str = "cpu") -> None:
+        self.capacity = capacity
+        self.device = torch.device(device)
+        self.obs: dict[str, torch.Tensor] = {}
+        self.actions: torch.Tensor | None = None
+        self.size = 0
+        self.pos = 0
+
+    def add_batch(self, obs: dict[str, torch.Tensor], actions: torch.Tensor) -> None:
+        """Append N pairs at once (`obs`: tensors ``(N, ...)``, `actions` ``(N, A)``), in row order, as N
+        single appends would (only the last `capacity` if N is larger)."""
+        n = actions.shape[0]
+        if self.actions is None:
+            self.obs = {
+                k: torch.zeros((self.capacity, *v.shape[1:]), dtype=v.dtype, device=self.device) for k, v in obs.items()
+            }
+            self.actions = torch.zeros((self.capacity, *actions.shape[1:]), device=self.device)
+        skip = max(0, n - self.capacity)
+        index = (self.pos + skip + torch.arange(n - skip)) % self.capacity
+        index = index.to(self.device)
+        for k, v in obs.items():
+            self.obs[k][index] = v[skip:].to(self.device)
+        self.actions[index] = actions[skip:].to(self.device, torch.float32)
+        self.pos = (self.pos + n) % self.capacity
+        self.size = min(self.size + n, self.capacity)
+
+    def minibatches(
+        self, batch_size: int, generator: torch.Generator, samples: int | None = None
+    ) -> Iterator[tuple[dict[str, torch.Tensor], torch.Tensor]]:
+        """Minibatches of a random order of the data, `samples` in all (default: every sample once;
+        more than the data set holds: several passes). The order is drawn on the CPU (`generator`), so
+        it is the same on every device."""
+        assert self.actions is not None
+        total = self.size if samples is None else samples
+        passes = -(-total // self.size)
+        order = torch.cat([torch.randperm(self.size, generator=generator) for _ in range(passes)])[:total]
+        order = order.to(self.device)
+        for start in range(0, total, batch_size):
+            idx = order[start : start + batch_size]
+            yield {k: v[idx] for k, v in self.obs.items()}, self.actions[idx]

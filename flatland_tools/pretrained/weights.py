@@ -44,7 +44,7 @@ def _acting_weights(net: torch.nn.Module, dtype: torch.dtype) -> dict[str, torch
 def _sequence_workers(trainer: HRLTrainer, labels: list[str]) -> list[str]:
     """Keys of the trainer's workers that carry out `labels` from the root, at the abstract states the
     sequence passes through (a node-specific drag worker only where the sequence drags)."""
-    from flatland_tools.agents.hierarchy.distill import sequence_worker_keys
+    from flatland_tools.agents.hierarchy.plan_places import sequence_worker_keys
 
     keys = [key for key in sequence_worker_keys(trainer) if key in trainer.workers]
     wanted = set(labels)

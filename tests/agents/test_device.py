@@ -17,11 +17,10 @@ import torch
 from gymnasium import spaces
 
 from flatland_tools import runs
-from flatland_tools.agents.buffers import RolloutBuffer
+from flatland_tools.agents.buffers import LabelledBuffer, RolloutBuffer
 from flatland_tools.agents.config import HRLConfig
 from flatland_tools.agents.devices import check_device_name, module_device, resolve_device, to_cpu
 from flatland_tools.agents.hierarchy.checkpoint import load_trainer, trainer_state_dict
-from flatland_tools.agents.hierarchy.distill import _Dataset
 from flatland_tools.agents.hierarchy.trainer import HRLTrainer, profile_config
 from flatland_tools.agents.manager.ddqn import DDQNAgent, DDQNConfig
 from flatland_tools.agents.networks import MLPActorCritic
@@ -235,14 +234,14 @@ def test_hrl_trainer_builds_its_networks_on_the_configs_device() -> None:
 
 
 def test_distillation_data_is_appended_in_order_on_its_device() -> None:
-    data = _Dataset(5, "cpu")
+    data = LabelledBuffer(5, "cpu")
     for start in (0, 3):  # 3 + 3 pairs into 5 slots: the 6th overwrites slot 0
         obs = {"image": torch.arange(start, start + 3, dtype=torch.uint8).reshape(3, 1)}
         data.add_batch(obs, torch.arange(start, start + 3, dtype=torch.float32).reshape(3, 1))
     assert data.size == 5 and data.pos == 1
     assert data.obs["image"][:, 0].tolist() == [5, 1, 2, 3, 4]
     assert data.actions is not None and data.actions[:, 0].tolist() == [5.0, 1.0, 2.0, 3.0, 4.0]
-    big = _Dataset(2, "cpu")  # more pairs than slots: the last ones, as single appends would leave them
+    big = LabelledBuffer(2, "cpu")  # more pairs than slots: the last ones, as single appends would leave them
     big.add_batch({"x": torch.arange(5.0).reshape(5, 1)}, torch.arange(5.0).reshape(5, 1))
     assert big.obs["x"][:, 0].tolist() == [4.0, 3.0] and big.pos == 1
     assert big.obs["x"].device.type == "cpu"
@@ -250,7 +249,7 @@ def test_distillation_data_is_appended_in_order_on_its_device() -> None:
 
 @needs_cuda
 def test_distillation_data_lives_on_cuda() -> None:
-    data = _Dataset(4, "cuda")
+    data = LabelledBuffer(4, "cuda")
     data.add_batch({"x": torch.ones(2, 3)}, torch.zeros(2, 6))
     batch, actions = next(data.minibatches(2, torch.Generator().manual_seed(0)))
     assert batch["x"].device.type == "cuda" and actions.device.type == "cuda"

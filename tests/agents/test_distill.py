@@ -9,12 +9,12 @@ import torch
 from flatland_tools.agents.hierarchy.distill import (
     DistillConfig,
     _mastered,
-    _sequence_nodes,
     distill_trainer,
     distill_worker,
     imitation_loss,
     own_start_states,
 )
+from flatland_tools.agents.hierarchy.plan_places import sequence_nodes
 from flatland_tools.agents.hierarchy.trainer import HRLTrainer, StateKeyPolicy, profile_config
 from flatland_tools.agents.networks import MLPActorCritic
 from flatland_tools.oracle import run_macro_step
@@ -61,9 +61,9 @@ def test_the_distilled_steps_go_on_past_a_release_that_leaves_the_abstract_state
     after = (1, *trainer.root[1:])  # the abstract state the grasp led to
     trainer.reached[(trainer.root, steps.index(grasp))] = (after, 1.0)
     trainer.chosen_plan = (grasp.label, release.label, drag.label)  # the release moves nothing
-    assert _sequence_nodes(trainer) == [(grasp, trainer.root), (release, after), (drag, after)]
+    assert sequence_nodes(trainer) == [(grasp, trainer.root), (release, after), (drag, after)]
     trainer.chosen_plan = (grasp.label, other.label, drag.label)  # a pair never seen to move ends it
-    assert _sequence_nodes(trainer) == [(grasp, trainer.root), (other, after)]
+    assert sequence_nodes(trainer) == [(grasp, trainer.root), (other, after)]
 
 
 def test_each_place_in_the_plan_starts_where_most_of_its_chained_polish_states_are() -> None:
@@ -82,11 +82,11 @@ def test_each_place_in_the_plan_starts_where_most_of_its_chained_polish_states_a
     trainer.reached[(trainer.root, steps.index(grasp))] = (elsewhere, 1.0)
     trainer.chosen_plan = (grasp.label, drag.label)
     trainer.plan_pools[(grasp.label,)] = [held, fresh, held]  # two of three hold the stick
-    assert _sequence_nodes(trainer) == [(grasp, trainer.root), (drag, holding)]
+    assert sequence_nodes(trainer) == [(grasp, trainer.root), (drag, holding)]
     trainer.reached.clear()  # the chained states alone carry the walk on
-    assert _sequence_nodes(trainer) == [(grasp, trainer.root), (drag, holding)]
+    assert sequence_nodes(trainer) == [(grasp, trainer.root), (drag, holding)]
     trainer.plan_pools[(grasp.label,)] = [fresh, held]  # a tie: the first state's
-    assert _sequence_nodes(trainer) == [(grasp, trainer.root), (drag, trainer.root)]
+    assert sequence_nodes(trainer) == [(grasp, trainer.root), (drag, trainer.root)]
 
 
 def test_the_first_round_never_counts_towards_mastery() -> None:

@@ -1,5 +1,6 @@
 """Pre-registration 28's record check: for each teacher given, the distilled walk along its plan
-before the change (the `reached` walk of commit a1a8b37) against `_sequence_nodes` now.
+before the change (the `reached` walk of commit a1a8b37) against `sequence_nodes` now
+(`agents/hierarchy/plan_places.py`; at 7f4a1c4, where it ran, `distill._sequence_nodes`).
 
 Usage: python docs/runs/pre28/compare_walks.py RUN_DIR... (run directories; the teacher is
 checkpoints/teacher.pt, or for a state run checkpoints/last.pt); prints one line per run: "same",
@@ -13,7 +14,7 @@ from pathlib import Path
 
 from flatland_tools import runs
 from flatland_tools.agents.hierarchy.checkpoint import load_trainer
-from flatland_tools.agents.hierarchy.distill import _sequence_nodes
+from flatland_tools.agents.hierarchy.plan_places import sequence_nodes
 from flatland_tools.agents.hierarchy.trainer import HRLTrainer
 from flatland_tools.world import RELEASE
 
@@ -44,7 +45,7 @@ for run_dir in map(Path, sys.argv[1:]):
     except Exception as error:  # a run of older code, or no teacher
         print(f"{run_dir}: not read ({str(error)[:60]})")
         continue
-    before, now = reached_walk(teacher), _sequence_nodes(teacher)
+    before, now = reached_walk(teacher), sequence_nodes(teacher)
     if before == now:
         print(f"{run_dir}: same ({len(now)} macro-steps)")
     else:

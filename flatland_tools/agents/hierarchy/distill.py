@@ -28,7 +28,7 @@ import copy
 import multiprocessing
 import os
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
 from typing import Any
@@ -38,14 +38,14 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from flatland_tools.agents.buffers import obs_to_tensor
+from flatland_tools.agents.buffers import LabelledBuffer, obs_to_tensor
 from flatland_tools.agents.devices import module_device, resolve_device, to_cpu
+from flatland_tools.agents.hierarchy.plan_places import sequence_nodes
 from flatland_tools.agents.hierarchy.trainer import HRLConfig, HRLTrainer, Node, Worker, make_subtask_env
 from flatland_tools.agents.processes import exit_with_parent
 from flatland_tools.envs.observation import Observer
-from flatland_tools.spec import resolve_scene
 from flatland_tools.spec.layout_ranges import TRAINING
-from flatland_tools.world import RELEASE, MacroStep, World, WorldState
+from flatland_tools.world import RELEASE, MacroStep, WorldState
 
 
 @dataclass
@@ -82,51 +82,6 @@ class DistillConfig:
         return asdict(self)
 
 
-class _Dataset:
-    """Ring buffer of (student observation, teacher action) pairs, stored as tensors on `device`."""
-
-    def __init__(self, capacity: int, device: torch.device | str = "cpu") -> None:
-        self.capacity = capacity
-        self.device = torch.device(device)
-        self.obs: dict[str, torch.Tensor] = {}
-        self.actions: torch.Tensor | None = None
-        self.size = 0
-        self.pos = 0
-
-    def add_batch(self, obs: dict[str, torch.Tensor], actions: torch.Tensor) -> None:
-        """Append N pairs at once (`obs`: tensors ``(N, ...)``, `actions` ``(N, A)``), in row order, as N
-        single appends would (only the last `capacity` if N is larger)."""
-        n = actions.shape[0]
-        if self.actions is None:
-            self.obs = {
-                k: torch.zeros((self.capacity, *v.shape[1:]), dtype=v.dtype, device=self.device) for k, v in obs.items()
-            }
-            self.actions = torch.zeros((self.capacity, *actions.shape[1:]), device=self.device)
-        skip = max(0, n - self.capacity)
-        index = (self.pos + skip + torch.arange(n - skip)) % self.capacity
-        index = index.to(self.device)
-        for k, v in obs.items():
-            self.obs[k][index] = v[skip:].to(self.device)
-        self.actions[index] = actions[skip:].to(self.device, torch.float32)
-        self.pos = (self.pos + n) % self.capacity
-        self.size = min(self.size + n, self.capacity)
-
-    def minibatches(
-        self, batch_size: int, generator: torch.Generator, samples: int | None = None
-    ) -> Iterator[tuple[dict[str, torch.Tensor], torch.Tensor]]:
-        """Minibatches of a random order of the data, `samples` in all (default: every sample once;
-        more than the data set holds: several passes). The order is drawn on the CPU (`generator`), so
-        it is the same on every device."""
-        assert self.actions is not None
-        total = self.size if samples is None else samples
-        passes = -(-total // self.size)
-        order = torch.cat([torch.randperm(self.size, generator=generator) for _ in range(passes)])[:total]
-        order = order.to(self.device)
-        for start in range(0, total, batch_size):
-            idx = order[start : start + batch_size]
-            yield {k: v[idx] for k, v in self.obs.items()}, self.actions[idx]
-
-
 def imitation_loss(student_mean: torch.Tensor, teacher_action: torch.Tensor) -> torch.Tensor:
     """Mean squared error between the student's action mean (B, A) and the teacher's action (B, A)."""
     return F.mse_loss(student_mean, teacher_action)
@@ -153,7 +108,7 @@ def distill_worker(
     envs = [make_subtask_env(config, macro, pool) for _ in range(dcfg.num_envs)]
     teachers_view = [Observer(env.unwrapped.world, "state") for env in envs]
     obs = [env.reset(seed=TRAINING.draw(rng))[0] for env in envs]
-    data = _Dataset(dcfg.buffer_size, device)
+    data = LabelledBuffer(dcfg.buffer_size, device)
     optimizer = torch.optim.Adam(student.net.parameters(), lr=dcfg.learning_rate)
     history: dict[str, Any] = {"success": [], "loss": [], "env_steps": 0}
     start = time.perf_counter()
@@ -210,7 +165,7 @@ def _mastered(success: list[float], stop_success: float) -> bool:
 
 def _fit_epoch(
     net: torch.nn.Module,
-    data: _Dataset,
+    data: LabelledBuffer,
     optimizer: torch.optim.Optimizer,
     batch_size: int,
     generator: torch.Generator,
@@ -292,7 +247,7 @@ def distill_trainer(
         own = own_start_states(students, dcfg.own_episodes, seed=2_000_000 + 10_000 * dcfg.seed)
         report["own_start_states"] = {"".join(map(str, n)): len(v) for n, v in own.items()}
     jobs: dict[str, tuple[Any, ...]] = {}  # key -> (student worker, teacher policy, start states, settings)
-    for index, (macro, node) in enumerate(_sequence_nodes(teacher)):
+    for index, (macro, node) in enumerate(sequence_nodes(teacher)):
         key = teacher.worker_key(macro, node)
         if macro.kind == RELEASE or key not in teacher.workers:
             continue
@@ -354,52 +309,6 @@ def _start_states(
     if own.get(node):
         pool = [*(pool or []), *own[node]]
     return pool
-
-
-def sequence_worker_keys(trainer: HRLTrainer) -> list[str]:
-    """The keys of the workers `trainer`'s sequence runs, at the abstract states it passes through."""
-    return [trainer.worker_key(macro, node) for macro, node in _sequence_nodes(trainer)]
-
-
-def _sequence_nodes(teacher: HRLTrainer) -> list[tuple[MacroStep, Node]]:
-    """The teacher's sequence with the abstract state each macro-step starts from: the one most of
-    its chained polish start states at that place in the plan are in (`plan_pools`; abstract states
-    are not Markov, so where a path led once is not where the plan leads), else the one the
-    macro-step before was seen to reach (`reached`). Without either, the sequence ends at the first
-    macro-step never seen to move the abstract state; a release there (an empty hand's, which leaves
-    the abstract state as it was) does not end it."""
-    sequence = teacher.sequence()
-    if not sequence:
-        return []
-    labels = tuple(m.label for m in sequence)
-    world = World(resolve_scene(teacher.config.scene), teacher.config.backend) if teacher.plan_pools else None
-    out, node = [(sequence[0], teacher.root)], teacher.root
-    try:
-        for index in range(1, len(sequence)):
-            before = sequence[index - 1]
-            chained = teacher.plan_pools.get(labels[:index])
-            reached = teacher.reached.get((node, teacher.macro_steps.index(before)))
-            if chained and world is not None:
-                node = majority_node(world, chained)
-            elif reached is not None and reached[0] != node:
-                node = reached[0]
-            elif before.kind != RELEASE:
-                break
-            out.append((sequence[index], node))
-    finally:
-        if world is not None:
-            world.close()
-    return out
-
-
-def majority_node(world: World, states: list[WorldState]) -> Node:
-    """The abstract state most of `states` are in (the first such on ties), read in `world`."""
-    counts: dict[Node, int] = {}
-    for state in states:
-        world.set_state(state)
-        node = world.abstract_state()
-        counts[node] = counts.get(node, 0) + 1
-    return max(counts, key=counts.__getitem__)
 
 
 def _run_jobs(config: HRLConfig, jobs: list[tuple[Any, ...]], processes: int) -> Iterable[dict[str, Any]]:
