@@ -54,6 +54,7 @@ def test_trainer_checkpoint_round_trip(tmp_path: Path) -> None:
     chained = run_worker(cfg, None, trainer.macro_steps[0], None, seed=0)[0][2]
     trainer.plan_pools = {(trainer.macro_steps[0].label,): [chained]}
     trainer.plan_tallies = {(trainer.macro_steps[0].label, "target -> goal"): [0.0, 0.4]}
+    trainer.plan_nodes = {(trainer.macro_steps[0].label,): (1, *trainer.root[1:])}
     runs.save_checkpoint(tmp_path, trainer_state_dict(trainer))
     restored = load_trainer(runs.load_checkpoint(tmp_path))
     assert restored.iteration == 3 and restored.env_steps == trainer.env_steps
@@ -66,6 +67,7 @@ def test_trainer_checkpoint_round_trip(tmp_path: Path) -> None:
         h: [s.history for s in p] for h, p in trainer.plan_pools.items()
     }
     assert restored.plan_tallies == trainer.plan_tallies
+    assert restored.plan_nodes == trainer.plan_nodes
     assert restored.fruitless == trainer.fruitless and trainer.fruitless  # every decision here counts
     obs = np.asarray(trainer.root, np.float32)
     torch.testing.assert_close(restored.manager.q_values(obs), trainer.manager.q_values(obs))

@@ -8,6 +8,7 @@ import dataclasses
 import pytest
 
 from flatland_tools.agents.hierarchy.trainer import HRLTrainer, Worker, profile_config, run_worker
+from flatland_tools.agents.manager.planning import loop_cuts
 
 
 def test_without_a_way_home_there_is_no_plan_and_greedy_plans_follow_the_manager() -> None:
@@ -219,3 +220,43 @@ def test_practice_trains_every_worker_along_the_plan(monkeypatch: pytest.MonkeyP
     homes = trainer.polish(1, practice=practice)
     assert homes == [1.0]
     assert trained == ([step.label, trainer.worker_key(drag, nodes[1])] if practice else [])
+
+
+def test_loop_cuts_leave_out_each_loop_of_two_or_more_macro_steps() -> None:
+    a, b, c = (0, 0, 0), (1, 0, 0), (1, 1, 0)
+    plan = ("grasp", "release", "grasp again", "join", "drag")
+    # before each macro-step: a, b, a, b, c -> loops (0, 2) and (1, 3); the drag stays
+    assert loop_cuts(plan, [a, b, a, b, c]) == [("grasp again", "join", "drag"), ("grasp", "join", "drag")]
+    assert loop_cuts(plan, [a, b, b, c, c]) == []  # a one-step stay is no loop; the drag is never cut
+    assert loop_cuts(plan, [a, None, a, None, None]) == [("grasp again", "join", "drag")]
+    assert loop_cuts(plan, [a, b, None, None, None]) == []  # where no round got, nothing is known
+    assert loop_cuts(("x", "y", "x", "y", "drag"), [a, b, a, b, c]) == [("x", "y", "drag")]  # distinct
+
+
+def test_a_loop_its_chained_rounds_came_back_through_is_left_out_as_an_untried_way(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    trainer = HRLTrainer(profile_config("smoke", inputs="state"))
+    root = trainer.root
+    plan = [m for m in trainer.macro_steps if m.kind == "pair"][:3]
+    plan.append(next(m for m in trainer.macro_steps if m.kind == "goal"))
+    labels = tuple(m.label for m in plan)
+    trainer.goal_paths = {labels[:-1]: [1, 1]}
+    away, other = (1 - root[0], *root[1:]), (root[0], 1 - root[1], *root[2:])
+    reached = [away, root, other, root]  # the second macro-step leads back to the root; the drag fails
+    fresh = run_worker(trainer.config, None, plan[0], None, seed=0)[0][2]
+
+    def scripted(worker: Worker, pool: list | None, *_: object) -> list[tuple]:
+        i = plan.index(worker.macro)
+        return [(i < 3, 10, fresh, reached[i], 1.0)] * trainer.config.k_start_states
+
+    monkeypatch.setattr(trainer, "_train_and_run", scripted)
+    monkeypatch.setattr(trainer, "_already_done", lambda macro, pool: False)
+    assert trainer.ways_home() == [labels]  # nothing chained yet: no node known along the plan
+    trainer.polish(1)
+    assert trainer.plan_nodes == {labels[:1]: away, labels[:2]: root, labels[:3]: other}
+    assert trainer.place_nodes(labels) == [root, away, root, other]
+    cut = labels[2:]
+    assert trainer.ways_home() == [labels, cut]
+    assert [m.label for m in trainer.planned_sequence(explore=True)] == list(cut)  # untried: 1/2 > 1/(k + 2)
+    assert trainer.candidate_ways(2) == [labels, cut]  # validation: measured ways first

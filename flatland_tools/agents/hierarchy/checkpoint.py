@@ -92,6 +92,7 @@ def trainer_state_dict(trainer: HRLTrainer) -> dict[str, Any]:
         ],
         "goal_paths": [[list(h), wins, n] for h, (wins, n) in trainer.goal_paths.items()],
         "plan_pools": [[list(h), [world_state_to_dict(s) for s in states]] for h, states in trainer.plan_pools.items()],
+        "plan_nodes": [[list(h), list(node)] for h, node in trainer.plan_nodes.items()],
         "plan_tallies": [[list(plan), list(rounds)] for plan, rounds in trainer.plan_tallies.items()],
         "chosen_plan": None if trainer.chosen_plan is None else list(trainer.chosen_plan),
         "rng": trainer.rng.bit_generator.state,
@@ -192,6 +193,8 @@ def load_trainer(state: dict[str, Any], source: str = "checkpoint", device: str 
     trainer.plan_pools = {  # empty for checkpoints from before chained polish kept them
         tuple(h): [world_state_from_dict(s) for s in states] for h, states in state.get("plan_pools", [])
     }
+    # empty for checkpoints from before loop cuts (filled again by the next chained rounds)
+    trainer.plan_nodes = {tuple(h): tuple(int(b) for b in node) for h, node in state.get("plan_nodes", [])}
     trainer.plan_tallies = {tuple(p): [float(x) for x in rounds] for p, rounds in state.get("plan_tallies", [])}
     chosen = state.get("chosen_plan")
     trainer.chosen_plan = None if chosen is None else tuple(chosen)

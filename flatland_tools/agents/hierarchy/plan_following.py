@@ -16,7 +16,7 @@ import torch
 from flatland_tools.agents.config import HRLConfig
 from flatland_tools.agents.hierarchy.workers import Worker
 from flatland_tools.agents.manager.ddqn import DDQNAgent
-from flatland_tools.agents.manager.planning import Node, best_history
+from flatland_tools.agents.manager.planning import Node, best_history, loop_cuts
 from flatland_tools.world import GOAL, MacroStep, WorldState
 
 WAYS_HOME_WINDOW = 6
@@ -38,6 +38,7 @@ class PlanFollowing:
     reached: dict[tuple[Node, int], tuple[Node, float]]
     goal_paths: dict[tuple[str, ...], list[int]]
     plan_pools: dict[tuple[str, ...], list[WorldState]]
+    plan_nodes: dict[tuple[str, ...], Node]
     plan_tallies: dict[tuple[str, ...], list[float]]
     chosen_plan: tuple[str, ...] | None
     last_ends: list[WorldState]
@@ -59,10 +60,19 @@ class PlanFollowing:
     def ways_home(self) -> list[tuple[str, ...]]:
         """The plans (macro-step labels, ending with the drag) of every way home found so far: each
         start-state history after which the drag worked at least once, and each plan already run
-        chained (`plan_tallies`), in the order found."""
+        chained (`plan_tallies`), in the order found; then each of these with a loop left out where
+        its chained rounds came back to an abstract state (`loop_cuts` of `plan_nodes`), as untried
+        ways (a history picked up on the way to a restart node can hold a grasp and its release)."""
         drag = next(m for m in self.macro_steps if m.kind == GOAL)
         found = [(*h, drag.label) for h, (wins, _) in self.goal_paths.items() if wins > 0]
-        return list(dict.fromkeys([*found, *self.plan_tallies]))
+        ways = list(dict.fromkeys([*found, *self.plan_tallies]))
+        cuts = [cut for plan in ways for cut in loop_cuts(plan, self.place_nodes(plan))]
+        return list(dict.fromkeys([*ways, *cuts]))
+
+    def place_nodes(self, plan: tuple[str, ...]) -> list[Node | None]:
+        """The abstract state before each macro-step of `plan` in its latest chained polish round
+        that got there (`plan_nodes`; the root first), None where no round got there."""
+        return [self.root, *(self.plan_nodes.get(plan[:index]) for index in range(1, len(plan)))]
 
     def chained_score(self, plan: tuple[str, ...], optimistic: bool) -> float:
         """How often `plan` brought the target home over its latest `WAYS_HOME_WINDOW` chained
@@ -154,6 +164,7 @@ class PlanFollowing:
         for index, macro in enumerate(plan):
             train_from = None
             if chain is not None:
+                self.plan_nodes[tuple(m.label for m in plan[:index])] = self.node
                 kept = self.plan_pools.setdefault(tuple(m.label for m in plan[:index]), [])
                 kept.extend(s.copy() for s in chain)
                 del kept[: -self.config.pool_size]

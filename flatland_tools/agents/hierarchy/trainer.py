@@ -114,6 +114,9 @@ class HRLTrainer(PlanFollowing):
         """Plan prefix (macro-step labels) -> the latest end states of chained polish runs of that
         prefix from fresh layouts (keyed by the place in the plan, not the node: a plan with a loop
         visits one node twice with the tools in different places)."""
+        self.plan_nodes: dict[tuple[str, ...], Node] = {}
+        """Plan prefix (macro-step labels) -> the abstract state the latest chained polish round
+        that got past that prefix was in there (where most of its runs were; see `loop_cuts`)."""
         self.plan_tallies: dict[tuple[str, ...], list[float]] = {}
         """Plan (macro-step labels) -> the fraction of fresh layouts each of its chained polish
         rounds brought home, in order (see `PlanFollowing.chained_score`)."""

@@ -6,7 +6,7 @@ Nodes are abstract states (tuples of 0/1 whose last entry is target-in-goal); a 
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 Node = tuple[int, ...]
 
@@ -19,3 +19,16 @@ def best_history(tallies: Mapping[tuple[str, ...], list[int]]) -> tuple[str, ...
     if not won:
         return None
     return max(won, key=lambda hwn: ((hwn[1] + 1) / (hwn[2] + 2), -len(hwn[0])))[0]
+
+
+def loop_cuts(plan: tuple[str, ...], nodes: Sequence[Node | None]) -> list[tuple[str, ...]]:
+    """`plan` (macro-step labels) with one loop left out, for each loop of at least two macro-steps:
+    where the abstract state before macro-step ``j`` (``nodes[j]``; None: not known) is the one
+    before an earlier ``i``, ``plan[:i] + plan[j:]``. Distinct plans, in the order of ``(i, j)``; the
+    last macro-step (the drag) is never left out."""
+    cuts = []
+    for i in range(len(plan)):
+        for j in range(i + 2, len(plan)):
+            if nodes[i] is not None and nodes[i] == nodes[j]:
+                cuts.append(plan[:i] + plan[j:])
+    return list(dict.fromkeys(cuts))
