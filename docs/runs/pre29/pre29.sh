@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Pre-registration 29: ways home with a loop left out. `bash pre29.sh vp` runs seed 4 with the one
-# command (vision + proprio), `bash pre29.sh state` seed 26 with --inputs state, each from the
+# command (vision + proprio), `bash pre29.sh state` seed 26 with --inputs state, `bash pre29.sh
+# vision` seed 4's vision student from the vp run's teacher (`pipeline.teacher_from`), each from the
 # worktree of the plan's commit (/work/exp/pre29), stopped (Ctrl-C) at $STOP and resumed by running
 # the script again.
 cd /work/main
@@ -11,7 +12,9 @@ mkdir -p $D
 case "${1:-vp}" in
   vp) name=vp-s4 args=(--profile quick --seed 4) ;;
   state) name=s-s26 args=(--profile quick --seed 26 --inputs state) ;;
-  *) echo "usage: pre29.sh vp|state" >&2; exit 2 ;;
+  vision) name=v-s4 args=(--profile quick --seed 4 --inputs vision --config $D/v-s4.json)
+    echo "{\"pipeline\": {\"teacher_from\": \"$D/vp-s4\"}}" > $D/v-s4.json ;;
+  *) echo "usage: pre29.sh vp|state|vision" >&2; exit 2 ;;
 esac
 [ -f $D/$name/stage.json ] && args=(--resume)
 grep -q '"stage": "done"' $D/$name/stage.json 2>/dev/null && exit 0
