@@ -37,9 +37,10 @@ from flatland_tools.agents.hierarchy.checkpoint import load_trainer
 from flatland_tools.agents.hierarchy.trainer import HRLTrainer, make_subtask_env, make_worker_net, run_worker
 from flatland_tools.agents.hierarchy.workers import Worker
 from flatland_tools.agents.ppo.train import PPOConfig, make_vec_env, train_ppo
+from flatland_tools.macro_steps import GOAL
 from flatland_tools.oracle import Oracle, run_macro_step
 from flatland_tools.spec import resolve_scene
-from flatland_tools.world import GOAL, World
+from flatland_tools.world import World
 
 
 def oracle_per_node(trainer: HRLTrainer, per_node: int = 10) -> None:

@@ -15,9 +15,10 @@ import time
 
 import numpy as np
 
+from flatland_tools.macro_steps import MacroStep
 from flatland_tools.oracle import Oracle, PlanResult, run_plan, single_stick_plan, t_tool_subtasks
 from flatland_tools.spec import resolve_scene
-from flatland_tools.world import MacroStep, World
+from flatland_tools.world import World
 
 
 def evaluate(

@@ -21,9 +21,9 @@ import numpy as np
 
 from flatland_tools import runs
 from flatland_tools.envs import ManagerEnv
+from flatland_tools.macro_steps import MacroStep
 from flatland_tools.oracle import t_tool_subtasks
 from flatland_tools.report.media import film_strip, write_animation, write_png
-from flatland_tools.world import MacroStep
 
 if TYPE_CHECKING:
     from flatland_tools.agents.hierarchy.trainer import HRLTrainer

@@ -1,5 +1,5 @@
 """The engine-agnostic world: salient points, proprioception, connections, the magnet rule,
-macro-steps and success tests — written once, on top of any backend.
+success tests of macro-steps (`flatland_tools.macro_steps`) — written once, on top of any backend.
 
 Shapes: ``salient_positions()`` (n_salient, 2) metres — every magnet, then the target centre;
 ``proprio()`` (2 * n_joints,) float32 — joint angles (rad) then joint velocities (rad/s).
@@ -27,12 +27,12 @@ from flatland_tools.backends.base import (
     pose_bounds,
     where,
 )
+from flatland_tools.macro_steps import GOAL, PAIR, RELEASE, MacroStep, macro_steps, salient_names
 from flatland_tools.spec import layout
 from flatland_tools.spec.errors import short
 from flatland_tools.spec.sampling import Layout, sample_layout
 from flatland_tools.spec.scene import SceneSpec
 
-PAIR, GOAL, RELEASE = "pair", "goal", "release"
 _subtract, _absolute, _multiply, _max = np.subtract, np.absolute, np.multiply, np.maximum.reduce  # the guard's
 
 
@@ -42,26 +42,6 @@ class PhysicsError(RuntimeError):
 
 class WorldClosedError(RuntimeError):
     """The world (and its engine) was closed; make a new one."""
-
-
-@dataclass(frozen=True)
-class MacroStep:
-    """One macro-step: bring two salient objects together, bring the target home, or release a hand."""
-
-    kind: str
-    """`PAIR`, `GOAL` or `RELEASE`."""
-    a: str = ""
-    """First salient object (PAIR) or the arm to release (RELEASE)."""
-    b: str = ""
-    """Second salient object (PAIR)."""
-
-    @property
-    def label(self) -> str:
-        if self.kind == PAIR:
-            return f"{self.a} -> {self.b}"
-        if self.kind == GOAL:
-            return "target -> goal"
-        return f"release {self.a}"
 
 
 @dataclass
@@ -90,20 +70,6 @@ def validate_world_state(state: WorldState, spec: SceneSpec) -> None:
     history = state.history
     if not isinstance(history, tuple) or not all(isinstance(h, str) for h in history):
         raise StateError(f"state.history must be a tuple of macro-step labels, got {short(history)}")
-
-
-def salient_names(spec: SceneSpec) -> tuple[str, ...]:
-    """Every magnet (hands first) and then ``"target"``."""
-    return (*tuple(m.name for m in layout.magnets(spec)), "target")
-
-
-def macro_steps(spec: SceneSpec) -> tuple[MacroStep, ...]:
-    """All pairs of salient objects, then target-to-goal, then one release per arm (31 for the paper)."""
-    names = salient_names(spec)
-    steps = [MacroStep(PAIR, a, b) for i, a in enumerate(names) for b in names[i + 1 :]]
-    steps.append(MacroStep(GOAL))
-    steps.extend(MacroStep(RELEASE, arm.name) for arm in spec.arms)
-    return tuple(steps)
 
 
 class World:
@@ -411,25 +377,3 @@ class World:
         if "target" in key:
             reach = self.spec.magnets.radius + self.spec.target.size / 2
         return self.distance(step) < reach
-
-
-def resolve_macro_step(steps: tuple[MacroStep, ...], key: int | str | MacroStep | tuple[str, str]) -> MacroStep:
-    """Find a macro-step by index, label (``"right.hand -> crossbar.0"``), name pair, or value."""
-    if isinstance(key, MacroStep):
-        if key in steps:
-            return key
-        flipped = MacroStep(key.kind, key.b, key.a)
-        if flipped in steps:
-            return flipped
-    elif isinstance(key, int | np.integer) and not isinstance(key, bool):
-        if 0 <= key < len(steps):
-            return steps[int(key)]
-        raise ValueError(f"macro-step index {key} out of range [0, {len(steps) - 1}]")
-    elif isinstance(key, tuple) and len(key) == 2:
-        return resolve_macro_step(steps, MacroStep(PAIR, *key))
-    elif isinstance(key, str):
-        for step in steps:
-            if step.label == key or (step.kind == PAIR and f"{step.b} -> {step.a}" == key):
-                return step
-    labels = [s.label for s in steps]
-    raise ValueError(f"unknown macro-step {key!r}; valid macro-steps are {labels}")

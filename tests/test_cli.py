@@ -16,7 +16,7 @@ from flatland_tools.agents.hierarchy.checkpoint import init_trainer_from, load_t
 from flatland_tools.agents.hierarchy.trainer import make_subtask_env, profile_config
 from flatland_tools.agents.networks import MLPActorCritic
 from flatland_tools.cli import eval_main, play_main, train_main
-from flatland_tools.world import RELEASE
+from flatland_tools.macro_steps import RELEASE
 
 
 def _digest(folder: Path) -> dict[str, tuple[str, int]]:

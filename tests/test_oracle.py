@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from flatland_tools.macro_steps import GOAL, PAIR, RELEASE, MacroStep
 from flatland_tools.oracle import (
     T_SUBTASKS,
     ArmModel,
@@ -21,7 +22,7 @@ from flatland_tools.oracle import (
 )
 from flatland_tools.spec import paper_t_tool
 from flatland_tools.spec.kinematics import hand_position
-from flatland_tools.world import GOAL, PAIR, RELEASE, MacroStep, World
+from flatland_tools.world import World
 
 
 @pytest.fixture(scope="module")

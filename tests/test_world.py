@@ -6,19 +6,9 @@ import numpy as np
 import pytest
 
 from flatland_tools.backends.base import insane_bodies
+from flatland_tools.macro_steps import GOAL, PAIR, RELEASE, MacroStep, resolve_macro_step
 from flatland_tools.spec import Layout, nominal_layout, paper_t_tool
-from flatland_tools.world import (
-    GOAL,
-    PAIR,
-    RELEASE,
-    MacroStep,
-    PhysicsError,
-    StateError,
-    World,
-    WorldClosedError,
-    resolve_macro_step,
-    validate_world_state,
-)
+from flatland_tools.world import PhysicsError, StateError, World, WorldClosedError, validate_world_state
 
 
 @pytest.fixture

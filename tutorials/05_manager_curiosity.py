@@ -41,10 +41,11 @@ import torch
 
 from flatland_tools.agents.hierarchy.trainer import HRLTrainer, profile_config, run_worker
 from flatland_tools.agents.manager.curiosity import NoveltyBonus
+from flatland_tools.macro_steps import resolve_macro_step
 from flatland_tools.render import SchematicRenderer
 from flatland_tools.report.notebook import show, tutorial_setup
 from flatland_tools.spec import resolve_scene
-from flatland_tools.world import World, resolve_macro_step
+from flatland_tools.world import World
 
 SMALL, OUT = tutorial_setup("05_manager_curiosity")
 ITERATIONS = 20 if SMALL else 120  # manager decisions in the loop below

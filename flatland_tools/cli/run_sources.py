@@ -25,7 +25,7 @@ from flatland_tools.cli.common import (
 
 if TYPE_CHECKING:
     from flatland_tools.agents.config import HRLConfig
-    from flatland_tools.agents.hierarchy.pipeline import StageLog
+    from flatland_tools.agents.hierarchy.stage_log import StageLog
     from flatland_tools.agents.hierarchy.trainer import HRLTrainer
     from flatland_tools.runs import RunLock
 
@@ -66,7 +66,7 @@ def start_run_dir(out: Path, config: HRLConfig, **origin: str) -> None:
     digest = runs.store_scene(out, config.scene)
     runs.write_json(out / runs.CONFIG, {**config.to_dict(), **origin, "scene_sha256": digest})
     if not origin.get("baseline"):
-        from flatland_tools.agents.hierarchy.pipeline import StageLog
+        from flatland_tools.agents.hierarchy.stage_log import StageLog
 
         StageLog().write(out)  # resumable from here on, even if killed during its first decision
 
@@ -106,7 +106,8 @@ def reused_teacher(config: HRLConfig) -> tuple[Path, StageLog, str]:
     (`PIXEL_ONLY_FIELDS` may differ when the teacher has state inputs)."""
     from flatland_tools import runs
     from flatland_tools.agents.config import PIXEL_ONLY_FIELDS
-    from flatland_tools.agents.hierarchy.pipeline import TEACHER, StageLog, hierarchy_config
+    from flatland_tools.agents.hierarchy.pipeline import TEACHER, hierarchy_config
+    from flatland_tools.agents.hierarchy.stage_log import StageLog
 
     source = Path(config.pipeline.teacher_from)
     if not (source / "stage.json").is_file():
@@ -131,7 +132,7 @@ def adopt_teacher(out: Path, config: HRLConfig, teacher: tuple[Path, StageLog, s
     from flatland_tools import runs
     from flatland_tools.agents.config import PIXEL_ONLY_FIELDS
     from flatland_tools.agents.hierarchy.checkpoint import load_trainer
-    from flatland_tools.agents.hierarchy.pipeline import StageLog
+    from flatland_tools.agents.hierarchy.stage_log import StageLog
 
     source, stages, name = teacher
     state = runs.load_checkpoint(source, name)
@@ -183,7 +184,7 @@ def resume_run(args: argparse.Namespace) -> tuple[HRLConfig, HRLTrainer, Path]:
         fail(f"cannot resume: {out} holds no pipeline run (no stage.json); start one without --resume")
     take_lock(out)
     config = run_config(out)
-    from flatland_tools.agents.hierarchy.pipeline import StageLog
+    from flatland_tools.agents.hierarchy.stage_log import StageLog
 
     try:
         StageLog.read(out)
@@ -218,7 +219,8 @@ def _resumed_trainer(out: Path, config: HRLConfig) -> HRLTrainer:
     """The trainer at `out`'s last checkpoint, or a new one if the run stopped before its first."""
     from flatland_tools import runs
     from flatland_tools.agents.hierarchy.checkpoint import load_trainer
-    from flatland_tools.agents.hierarchy.pipeline import StageLog, hierarchy_config
+    from flatland_tools.agents.hierarchy.pipeline import hierarchy_config
+    from flatland_tools.agents.hierarchy.stage_log import StageLog
     from flatland_tools.agents.hierarchy.trainer import HRLTrainer
 
     if not (out / runs.CHECKPOINT).is_file() and StageLog.read(out).stage == "discover":

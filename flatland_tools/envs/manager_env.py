@@ -18,8 +18,9 @@ import numpy as np
 from gymnasium import spaces
 
 from flatland_tools.envs.tool_env import FlatlandEnv
+from flatland_tools.macro_steps import RELEASE, MacroStep
 from flatland_tools.spec.errors import short
-from flatland_tools.world import RELEASE, MacroStep, PhysicsError, World
+from flatland_tools.world import PhysicsError, World
 
 Observe = Callable[[], dict[str, np.ndarray]]
 

@@ -9,7 +9,8 @@ import numpy as np
 from gymnasium import spaces
 
 from flatland_tools.envs.tool_env import FlatlandEnv
-from flatland_tools.world import GOAL, RELEASE, MacroStep, WorldState, resolve_macro_step
+from flatland_tools.macro_steps import GOAL, RELEASE, MacroStep, resolve_macro_step
+from flatland_tools.world import WorldState
 
 
 class SubtaskEnv(FlatlandEnv):

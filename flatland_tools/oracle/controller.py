@@ -26,6 +26,7 @@ import math
 
 import numpy as np
 
+from flatland_tools.macro_steps import GOAL, PAIR, MacroStep
 from flatland_tools.oracle.drag import DragMixin
 from flatland_tools.oracle.geometry import GeometryMixin
 from flatland_tools.oracle.join import JoinMixin
@@ -39,7 +40,7 @@ from flatland_tools.oracle.stages import (
     fixed,
 )
 from flatland_tools.spec import layout
-from flatland_tools.world import GOAL, PAIR, MacroStep, World
+from flatland_tools.world import World
 
 # -- the oracle ------------------------------------------------------------------------------------
 

@@ -8,10 +8,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flatland_tools.macro_steps import GOAL, PAIR, RELEASE, MacroStep, salient_names
 from flatland_tools.oracle.controller import Oracle
 from flatland_tools.oracle.kinematics import _unit
 from flatland_tools.spec.scene import SceneSpec
-from flatland_tools.world import GOAL, PAIR, RELEASE, MacroStep, World, salient_names
+from flatland_tools.world import World
 
 # -- running macro-steps and plans --------------------------------------------------------------------
 

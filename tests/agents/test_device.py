@@ -27,7 +27,7 @@ from flatland_tools.agents.networks import MLPActorCritic
 from flatland_tools.agents.ppo.rollout import seeded_generator
 from flatland_tools.agents.ppo.train import PPOConfig, RolloutCarry, collect_rollout, make_vec_env, ppo_update
 from flatland_tools.cli import eval_main, train_main
-from flatland_tools.world import MacroStep
+from flatland_tools.macro_steps import MacroStep
 
 CUDA = torch.cuda.is_available()
 needs_cuda = pytest.mark.skipif(not CUDA, reason="torch sees no GPU")

@@ -17,9 +17,10 @@ from flatland_tools.agents.hierarchy.distill import (
 from flatland_tools.agents.hierarchy.plan_places import sequence_nodes
 from flatland_tools.agents.hierarchy.trainer import HRLTrainer, StateKeyPolicy, profile_config
 from flatland_tools.agents.networks import MLPActorCritic
+from flatland_tools.macro_steps import GOAL, PAIR, RELEASE, MacroStep
 from flatland_tools.oracle import run_macro_step
 from flatland_tools.spec import resolve_scene
-from flatland_tools.world import GOAL, PAIR, RELEASE, MacroStep, PhysicsError, World
+from flatland_tools.world import PhysicsError, World
 
 
 def test_imitation_loss_by_hand() -> None:

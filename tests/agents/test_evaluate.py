@@ -6,9 +6,10 @@ import numpy as np
 
 from flatland_tools.agents.hierarchy.evaluate import evaluate_sequence, subtask_groups
 from flatland_tools.agents.hierarchy.trainer import profile_config
+from flatland_tools.macro_steps import MacroStep
 from flatland_tools.oracle import OracleWorker, t_tool_plan
 from flatland_tools.spec import resolve_scene
-from flatland_tools.world import MacroStep, World
+from flatland_tools.world import World
 
 
 class IdleFirst:

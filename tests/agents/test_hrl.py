@@ -16,15 +16,14 @@ from flatland_tools.agents.hierarchy.trainer import (
     HRLTrainer,
     StateKeyPolicy,
     Worker,
-    count_fruitless,
-    is_fruitless,
     make_subtask_env,
     make_worker_net,
     profile_config,
     run_worker,
 )
+from flatland_tools.agents.manager.masks import count_fruitless, is_fruitless
 from flatland_tools.agents.ppo.train import PPOConfig, evaluate_policy, make_vec_env, train_ppo
-from flatland_tools.world import resolve_macro_step
+from flatland_tools.macro_steps import resolve_macro_step
 
 
 def test_worker_learns_to_reach_the_crossbar() -> None:

@@ -10,8 +10,8 @@ from gymnasium.utils.env_checker import check_env
 
 import flatland_tools.envs as fenvs
 from flatland_tools.envs import FrameStackImage, SubtaskEnv, ToolEnv
+from flatland_tools.macro_steps import MacroStep
 from flatland_tools.spec import SpecError
-from flatland_tools.world import MacroStep
 
 pytestmark = pytest.mark.filterwarnings("ignore:.*Box observation space (minimum|maximum).*")
 
@@ -146,7 +146,8 @@ def test_human_render_headless() -> None:
 def test_manager_env_truncates_a_macro_step_whose_physics_blows_up(monkeypatch: pytest.MonkeyPatch) -> None:
     """A blown-up macro-step fails and ends the episode (no exception); reset starts a new one."""
     from flatland_tools.envs.manager_env import ManagerEnv
-    from flatland_tools.world import RELEASE, PhysicsError, World
+    from flatland_tools.macro_steps import RELEASE
+    from flatland_tools.world import PhysicsError, World
 
     env = ManagerEnv(inputs="state")
     env.reset(seed=0)

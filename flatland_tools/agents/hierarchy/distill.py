@@ -44,8 +44,9 @@ from flatland_tools.agents.hierarchy.plan_places import sequence_nodes
 from flatland_tools.agents.hierarchy.trainer import HRLConfig, HRLTrainer, Node, Worker, make_subtask_env
 from flatland_tools.agents.processes import exit_with_parent
 from flatland_tools.envs.observation import Observer
+from flatland_tools.macro_steps import RELEASE, MacroStep
 from flatland_tools.spec.layout_ranges import TRAINING
-from flatland_tools.world import RELEASE, MacroStep, WorldState
+from flatland_tools.world import WorldState
 
 
 @dataclass

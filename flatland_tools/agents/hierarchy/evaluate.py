@@ -16,7 +16,8 @@ from tqdm import tqdm
 
 from flatland_tools.agents.hierarchy.trainer import HRLConfig, Worker, act_greedy
 from flatland_tools.envs import ManagerEnv, WorkerPolicy
-from flatland_tools.world import RELEASE, MacroStep, World
+from flatland_tools.macro_steps import RELEASE, MacroStep
+from flatland_tools.world import World
 
 
 def subtask_groups(sequence: list[MacroStep]) -> list[list[int]]:

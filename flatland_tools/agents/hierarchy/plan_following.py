@@ -17,7 +17,8 @@ from flatland_tools.agents.config import HRLConfig
 from flatland_tools.agents.hierarchy.workers import Worker
 from flatland_tools.agents.manager.ddqn import DDQNAgent
 from flatland_tools.agents.manager.planning import Node, best_history, loop_cuts
-from flatland_tools.world import GOAL, MacroStep, WorldState
+from flatland_tools.macro_steps import GOAL, MacroStep
+from flatland_tools.world import WorldState
 
 WAYS_HOME_WINDOW = 6
 """Chained polish rounds per way home that `chained_score` counts: the latest ones, since the

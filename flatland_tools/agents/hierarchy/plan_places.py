@@ -5,8 +5,9 @@ makes, the workers a pretrained-agent file keeps)."""
 from __future__ import annotations
 
 from flatland_tools.agents.hierarchy.trainer import HRLTrainer, Node
+from flatland_tools.macro_steps import RELEASE, MacroStep
 from flatland_tools.spec import resolve_scene
-from flatland_tools.world import RELEASE, MacroStep, World, WorldState
+from flatland_tools.world import World, WorldState
 
 
 def sequence_worker_keys(trainer: HRLTrainer) -> list[str]:

@@ -51,14 +51,15 @@ from flatland_tools.agents.hierarchy.workers import (
 )
 from flatland_tools.agents.manager.curiosity import NoveltyBonus
 from flatland_tools.agents.manager.ddqn import DDQNAgent
-from flatland_tools.agents.manager.masks import holds_in_all, macro_step_mask
+from flatland_tools.agents.manager.masks import count_fruitless, holds_in_all, is_fruitless, macro_step_mask
 from flatland_tools.agents.manager.planning import Node
 from flatland_tools.agents.ppo.overlapped import OverlappedPPO
 from flatland_tools.agents.ppo.train import PPOConfig, make_vec_env, train_ppo
 from flatland_tools.agents.profiles import PROFILES, profile_config
+from flatland_tools.macro_steps import GOAL, RELEASE, MacroStep
 from flatland_tools.spec.layout_ranges import TRAINING
 from flatland_tools.spec.scene import SceneSpec
-from flatland_tools.world import GOAL, RELEASE, MacroStep, World, WorldState
+from flatland_tools.world import World, WorldState
 
 __all__ = [  # the loop, and (re-exported) what a run is made of
     "PROFILES",
@@ -388,19 +389,6 @@ class HRLTrainer(PlanFollowing):
             metrics = self.step()
             if callback is not None:
                 callback(metrics)
-
-
-def count_fruitless(count: int | None, rate: float) -> int | None:
-    """A (node, macro-step)'s count of fruitless decisions after one whose runs succeeded at `rate`
-    (fraction): one more if none succeeded, None (for good) once one did."""
-    if count is None or rate > 0.0:
-        return None
-    return count + 1
-
-
-def is_fruitless(count: int | None, limit: int) -> bool:
-    """Whether a (node, macro-step) with `count` fruitless decisions is hidden at `limit` (>= 1)."""
-    return count is not None and count >= limit
 
 
 def _resolve(scene: str) -> SceneSpec:

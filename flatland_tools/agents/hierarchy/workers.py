@@ -16,7 +16,8 @@ from flatland_tools.agents.devices import module_device
 from flatland_tools.agents.manager.planning import Node
 from flatland_tools.agents.networks import MLPActorCritic, WorkerNet
 from flatland_tools.envs import FrameStackImage, SubtaskEnv
-from flatland_tools.world import MacroStep, PhysicsError, World, WorldState
+from flatland_tools.macro_steps import MacroStep
+from flatland_tools.world import PhysicsError, World, WorldState
 
 
 class EndOnPhysicsError(gym.Wrapper):

@@ -4,6 +4,8 @@ A macro-step is offered only if its success could change the abstract state from
 the node's start states (not a pair that can only touch, not a pair the magnet rule forbids
 there), if it does not already hold in all of them, and (``carried_only``) if at least one of a
 pair's points moves with an arm.
+A macro-step whose runs at a node all failed in enough decisions there is fruitless, and hidden
+(`count_fruitless`, `is_fruitless`).
 """
 
 from __future__ import annotations
@@ -12,7 +14,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from flatland_tools.world import PAIR, MacroStep, World, WorldState
+from flatland_tools.macro_steps import PAIR, MacroStep
+from flatland_tools.world import World, WorldState
 
 
 def macro_step_mask(
@@ -57,3 +60,16 @@ def holds_in_all(world: World, macro: MacroStep, states: Sequence[WorldState]) -
         if not world.success(macro):
             return False
     return True
+
+
+def count_fruitless(count: int | None, rate: float) -> int | None:
+    """A (node, macro-step)'s count of fruitless decisions after one whose runs succeeded at `rate`
+    (fraction): one more if none succeeded, None (for good) once one did."""
+    if count is None or rate > 0.0:
+        return None
+    return count + 1
+
+
+def is_fruitless(count: int | None, limit: int) -> bool:
+    """Whether a (node, macro-step) with `count` fruitless decisions is hidden at `limit` (>= 1)."""
+    return count is not None and count >= limit
