@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
 # a second vision lane for seed 0 (pre30.sh's run, by hand, on the core vp-s4 left free), until 16:25
+# (its "end ... rc=" line shows the status of `date` in the same echo, always 0: read the run log for how it ended)
 cd /work/main
 export PYTHONPATH=/work/exp/pre30 SDL_VIDEODRIVER=dummy PYGAME_HIDE_SUPPORT_PROMPT=1 OMP_NUM_THREADS=1
 D=runs/pre30
