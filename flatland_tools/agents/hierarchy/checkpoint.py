@@ -190,10 +190,10 @@ def load_trainer(state: dict[str, Any], source: str = "checkpoint", device: str 
     else:  # checkpoints from before `reached`: the edges whose latest attempt moved on
         trainer.reached = {k: (nxt, rate) for k, (nxt, rate, _) in trainer.edges.items() if nxt != k[0]}
     trainer.goal_paths = _goal_paths(state)
-    trainer.plan_pools = {  # empty for checkpoints from before chained polish kept them
+    trainer.plan_pools = {  # empty when the checkpoint has none
         tuple(h): [world_state_from_dict(s) for s in states] for h, states in state.get("plan_pools", [])
     }
-    # empty for checkpoints from before loop cuts (filled again by the next chained rounds)
+    # empty when the checkpoint has none (the next chained rounds fill it)
     trainer.plan_nodes = {tuple(h): tuple(int(b) for b in node) for h, node in state.get("plan_nodes", [])}
     trainer.plan_tallies = {tuple(p): [float(x) for x in rounds] for p, rounds in state.get("plan_tallies", [])}
     chosen = state.get("chosen_plan")
